@@ -139,7 +139,9 @@ def bench_transfer(preset: str = "testA", target_grid: str = "coarse", seeds: in
     evaluations needed to reach 98 % of the best objective any of them found for that seed, and the wall time.
 
     `cycles` shortens every fluid evaluation (default: the preset's 30; say so when quoting the figures). All jobs
-    share one workspace, so an evaluation repeated by two strategies is computed once (each still counts it)."""
+    share one workspace, so an evaluation repeated by two strategies is computed once (each still counts it).
+    `cycle_objectives` lists, per evaluation, its objective over every period from rest (None for records stored
+    before the solver reported them)."""
     import time
     from dataclasses import replace
     from pathlib import Path
@@ -162,7 +164,8 @@ def bench_transfer(preset: str = "testA", target_grid: str = "coarse", seeds: in
             job = run_job(spec, root / f"{strategy}-s{seed}", overwrite=True)
             events = [e for e in read_history(job.out_dir) if e["type"] == "evaluation" and e["phase"] == "target"]
             runs[strategy] = {"objectives": [e["objective"] for e in events], "wall_s": time.perf_counter() - start,
-                              "status": job.status, "designs": [e["design"] for e in events]}
+                              "status": job.status, "designs": [e["design"] for e in events],
+                              "cycle_objectives": [study.objective.per_cycle(e["metrics"]) for e in events]}
             if job.status in ("cancelled", "interrupted"):  # SIGTERM or Ctrl-C: stop the benchmark, not just the job
                 result["stopped"] = f"job {strategy}-s{seed} {job.status}; rerun the same command to continue " \
                                     f"(its evaluations are in {root}'s store)"

@@ -16,7 +16,8 @@ One fluid step of the finest level (dt) couples explicitly (paper Sec. II, Fig. 
 
 The window follows the body's centroid between coarse steps. A run from rest lasts `cycles` gait periods; the
 metrics (`solver.metrics`) come from the last one: U_t from the centroid displacement over the period, W_tot the
-integral of P_tot = sum tau_i dq_i/dt. A run that diverges (non-finite fields, Mach or tau limits, the body
+integral of P_tot = sum tau_i dq_i/dt. The record's `per_cycle` holds the same metrics for every period from rest
+(so a run of N cycles also gives the objective of every shorter run, and shows how close it is to periodic). A run that diverges (non-finite fields, Mach or tau limits, the body
 leaving the finest level) stops and returns a failed record with the reason; it never raises into the caller.
 """
 from __future__ import annotations
@@ -248,8 +249,10 @@ class SwimmerRun:
         last = cycles - 1
         change = boundaries[cycles] - boundaries[last]
         net, pos, neg = self._energy.get(last, np.zeros(3))
+        per_cycle = {"displacement": np.array([boundaries[k + 1][:2] - boundaries[k][:2] for k in range(cycles)]),
+                     "net_work": np.array([self._energy.get(k, np.zeros(3))[0] for k in range(cycles)])}
         return {"displacement": change[:2], "rotation": change[2], "net_work": net, "positive_work": pos, "negative_work": neg,
-                "timers": timers, "t": self.t, "series": self.series}
+                "per_cycle": per_cycle, "timers": timers, "t": self.t, "series": self.series}
 
     def _sample(self, centroid: np.ndarray) -> None:
         s = self.series
@@ -331,9 +334,14 @@ class LBMEnvironment:
         mass = body.mass / case.reference_length**2
         s = result["series"]
         last = [i for i, t in enumerate(s.t) if t >= (self.cycles - 1) * period]  # the last cycle's samples
+        cycle_speed = np.hypot(*result["per_cycle"]["displacement"].T) / period / case.u_ref
+        cycle_work = result["per_cycle"]["net_work"] / e
+        per_cycle = {"speed": cycle_speed, "net_work": cycle_work, "efficiency": efficiency(mass, cycle_speed, cycle_work),
+                     "speed_score": speed_score(cycle_speed, cycle_work, self.objective)}
         return ok_record(self.fidelity, speed=speed, work=net, positive_work=pos, negative_work=neg, net_work=net,
                          efficiency=float(efficiency(mass, speed, net)), speed_score=float(speed_score(speed, net, self.objective)),
                          rotation=float(result["rotation"]),
                          displacement=disp / case.reference_length, wall_s=wall,
+                         per_cycle=per_cycle,
                          times=[s.t[i] for i in last], centroid_path=[s.centroid[i] for i in last],
                          joint_power=[s.joint_power[i] for i in last], **extra)

@@ -7,7 +7,8 @@
 
 Every environment returns one *metric record*, a flat dict with the same keys everywhere (CLI `--json`, store, UI,
 export): `status` ("ok" or a failure kind), `reason`, `speed`, `work`, `positive_work`, `negative_work`, `net_work`,
-`efficiency`, `speed_score`, `rotation`, `displacement`, `fidelity`, `wall_s`. Units: CASES.md (speed in U_ref,
+`efficiency`, `speed_score`, `rotation`, `displacement`, `fidelity`, `wall_s` (the fluid solver adds `per_cycle`:
+`speed`, `net_work`, `efficiency`, `speed_score` of every period from rest). Units: CASES.md (speed in U_ref,
 energies in rho U_ref^2 (2a)^2, lengths in 2a, angles in rad). A failure is a record, not an exception.
 """
 from __future__ import annotations
@@ -45,7 +46,17 @@ class ObjectiveConfig:
         """The reward of a metric record (None for a failed one)."""
         if record.get("status") != STATUS_OK:
             return None
-        return record["efficiency" if self.kind == "efficiency" else "speed_score"]
+        return record[self._key]
+
+    def per_cycle(self, record: Mapping[str, Any]) -> list[float | None] | None:
+        """The objective of every period from rest (fluid records, `per_cycle`); None when the record has none."""
+        if record.get("status") != STATUS_OK or "per_cycle" not in record:
+            return None
+        return list(record["per_cycle"][self._key])
+
+    @property
+    def _key(self) -> str:
+        return "efficiency" if self.kind == "efficiency" else "speed_score"
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, "w_target": self.w_target, "penalty": self.penalty}
@@ -119,6 +130,8 @@ def _plain(value: Any) -> Any:
         return [_plain(v) for v in value.tolist()]
     if isinstance(value, (list, tuple)):
         return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
     if isinstance(value, (np.floating, float)):
         value = float(value)
         return value if math.isfinite(value) else None

@@ -140,6 +140,27 @@ def test_rearward_travelling_wave_swims_head_first_on_the_coarse_grid():
     assert len(record["joint_power"]) > 10 and len(record["centroid_path"]) == len(record["times"])
 
 
+def test_per_cycle_metrics_give_every_shorter_run():
+    """A run of two periods from rest lists the metrics of both; its last period's are the record's, and its first
+    period's are those of a one-period run (the run is deterministic, so an N-cycle evaluation also gives the
+    objective of every shorter one)."""
+    from solver.case import CaseConfig
+    from solver.fsi import LBMEnvironment
+    from solver.metrics import ObjectiveConfig
+
+    pair = (BodyConfig(), GaitConfig((0.8, 0.6), (0.0, -math.pi / 2)))
+    one = LBMEnvironment(CaseConfig(), ObjectiveConfig(), grid="coarse", cycles=1).evaluate([pair])[0]
+    two = LBMEnvironment(CaseConfig(), ObjectiveConfig(), grid="coarse", cycles=2).evaluate([pair])[0]
+    cycles = two["per_cycle"]
+    assert all(len(cycles[k]) == 2 for k in ("speed", "net_work", "efficiency", "speed_score"))
+    for key, name in (("speed", "speed"), ("net_work", "work"), ("efficiency", "efficiency"), ("speed_score", "speed_score")):
+        assert cycles[key][1] == pytest.approx(two[name], rel=1e-12)
+        assert cycles[key][0] == pytest.approx(one[name], rel=1e-6)
+    assert cycles["speed"][1] > cycles["speed"][0]  # still accelerating from rest
+    assert ObjectiveConfig("speed").per_cycle(two) == cycles["speed_score"]
+    assert ObjectiveConfig().per_cycle(two) == cycles["efficiency"]
+
+
 def test_window_shifts_do_not_disturb_the_carried_body():
     """The same neutrally buoyant body in a stream, with the window following it (shifting by whole coarse cells)
     and with the window held still: the body's motion agrees — the shift moves the fluid exactly, no kick."""
