@@ -82,6 +82,18 @@ def test_guo_moments(rho, ux, uy, fx, fy, tau):
     assert np.allclose(vel.to_numpy(), u + 0.5 * F / rho)
 
 
+@ti.func
+def _density_momentum(f_in: ti.template()):
+    r = ti.f64(0.0)
+    jx = ti.f64(0.0)
+    jy = ti.f64(0.0)
+    for a in ti.static(range(9)):
+        r += f_in[a]
+        jx += ti.static(L.EX[a]) * f_in[a]
+        jy += ti.static(L.EY[a]) * f_in[a]
+    return r, jx, jy
+
+
 @pytest.mark.parametrize("tau", [0.52, 0.9])
 def test_collisions_conserve_and_trt_reduces_to_bgk(tau):
     rng = np.random.default_rng(1)
@@ -95,13 +107,7 @@ def test_collisions_conserve_and_trt_reduces_to_bgk(tau):
 
     @ti.kernel
     def k():
-        r = ti.f64(0.0)
-        jx = ti.f64(0.0)
-        jy = ti.f64(0.0)
-        for a in ti.static(range(9)):
-            r += f_in[a]
-            jx += ti.static(L.EX[a]) * f_in[a]
-            jy += ti.static(L.EY[a]) * f_in[a]
+        r, jx, jy = _density_momentum(f_in)
         vx = (jx + 0.5 * F[0]) / r
         vy = (jy + 0.5 * F[1]) / r
         for a in ti.static(range(9)):
@@ -144,13 +150,7 @@ def test_pair_form_equals_definitions(tau, magic, forced):
 
     @ti.kernel
     def k():
-        r = ti.f64(0.0)
-        jx = ti.f64(0.0)
-        jy = ti.f64(0.0)
-        for a in ti.static(range(9)):
-            r += f_in[a]
-            jx += ti.static(L.EX[a]) * f_in[a]
-            jy += ti.static(L.EY[a]) * f_in[a]
+        r, jx, jy = _density_momentum(f_in)
         vx, vy = half_force_velocity(r, jx, jy, F[0], F[1])
         ca, cp, cr = pair_cell_terms(r, r - 1.0, vx, vy, F[0], F[1], om, om_m, forced)
         out[0, 0] = rest_relax(f_in[0] - ti.static(W[0]), ti.static(W[0]), ca, om) + ti.static(W[0])
