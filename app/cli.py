@@ -31,7 +31,7 @@ from optim.jobs import (STRATEGIES, JobManager, JobSpec, Reporters, export_gait,
                         workspace_of)
 from optim.study import StudyConfig, apply_values, check_parameter_name, load_preset, preset_names
 from solver.errors import ConfigError
-from solver.metrics import OBJECTIVES
+from solver.metrics import OBJECTIVES, ObjectiveConfig
 
 EXIT_USAGE = 2
 
@@ -265,6 +265,12 @@ def _print_record(record: dict, body, gait) -> None:
         print(f"  {label:20s} {value: .6g} {unit}")
     print(f"  objective ({record['objective']['kind']}) = {record['objective']['value']:.6g}"
           f"   [{record['fidelity']}, {record['wall_s'] * 1e3:.2f} ms]")
+    cycles = ObjectiveConfig(record["objective"]["kind"]).per_cycle(record)
+    if cycles is not None and len(cycles) >= 2 and None not in cycles[-2:] and cycles[-1] != 0:
+        change = abs(cycles[-1] - cycles[-2]) / abs(cycles[-1])
+        verdict = "periodic to 1 %" if change < 0.01 else "not yet periodic: run more cycles"
+        print(f"  change of the objective over the last period: {100 * change:.2g} % ({verdict}; "
+              f"{len(cycles)} periods from rest, per period in --json's per_cycle)")
 
 
 def cmd_optimize(args: argparse.Namespace) -> int:

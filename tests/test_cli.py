@@ -37,6 +37,15 @@ def test_evaluate_set_overrides_and_objective(capsys):
     assert record["objective"] == {"kind": "speed", "value": record["speed_score"]}
 
 
+def test_fluid_evaluation_says_whether_the_run_reached_its_periodic_regime(capsys):
+    """Two periods from rest: the swimmer is still accelerating, and the summary says so (the per-period objective is
+    in --json's per_cycle)."""
+    assert main(["evaluate", "--preset", "testA", "--fidelity", "coarse", "--cycles", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "change of the objective over the last period" in out and "not yet periodic" in out
+    assert "2 periods from rest" in out
+
+
 @pytest.mark.parametrize("args,needle", [
     (["evaluate", "--preset", "ref9"], "preset = 'ref9': unknown preset; available:"),
     (["evaluate", "--preset", "ref3", "--set", "A1=4"], "gait.amplitudes[0] = 4"),
