@@ -10,7 +10,9 @@
 Fault rule (the same for `local` and `ray`): an evaluation whose worker dies is retried once on a fresh worker; if
 that worker dies too it is recorded as failed (`status` "error"). An evaluation running longer than `timeout_s`
 is stopped (its worker is replaced) and recorded as failed (`status` "timeout"), not retried: a deterministic
-solver would time out again. A failure is a record, never an exception into the job.
+solver would time out again. A failure is a record, never an exception into the job. A job that is cancelled
+(`swimopt kill`) or crashes closes its backend with `abort=True`: the workers are stopped at once and the
+evaluations in flight are dropped (a resumed job computes them again; every finished one is in the store).
 """
 from __future__ import annotations
 
@@ -117,7 +119,7 @@ class InlineBackend:
         for i, task in enumerate(tasks):
             yield i, evaluate_task(self.env, self.spec, task)
 
-    def close(self) -> None:
+    def close(self, abort: bool = False) -> None:
         pass
 
 
@@ -153,10 +155,13 @@ class LocalBackend:
                                       initargs=(self.spec,))
 
     def _restart(self) -> None:
+        self._kill_workers()
+        self.pool = self._new_pool()
+
+    def _kill_workers(self) -> None:
         for proc in list(getattr(self.pool, "_processes", {}).values()):
             proc.kill()
         self.pool.shutdown(wait=False, cancel_futures=True)
-        self.pool = self._new_pool()
 
     def map(self, tasks: Sequence[Task]) -> Iterator[tuple[int, dict]]:
         queue = list(range(len(tasks)))
@@ -195,8 +200,13 @@ class LocalBackend:
                 running.clear()
                 self._restart()
 
-    def close(self) -> None:
-        self.pool.shutdown(wait=True, cancel_futures=True)
+    def close(self, abort: bool = False) -> None:
+        """Shut the pool down; `abort`: kill the workers, evaluations in flight included (their results would be
+        discarded), instead of waiting for them."""
+        if abort:
+            self._kill_workers()
+        else:
+            self.pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _poll(timeout_s: float | None) -> float | None:
@@ -266,8 +276,8 @@ class RayBackend:
                         idle.append(a)
                         yield i, failed_record(self.fidelity, "timeout", f"no result within {self.timeout_s:g} s")
 
-    def close(self) -> None:
-        for actor in self.actors:
+    def close(self, abort: bool = False) -> None:
+        for actor in self.actors:  # at once, in flight or not
             self.ray.kill(actor)
 
 

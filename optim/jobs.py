@@ -224,10 +224,12 @@ class JobRunner:
             self.store.update_job(self.job_id, phase=phase.task)
             backend = make_backend(self.spec.backend, self._env_spec(phase.fidelity), self.spec.workers,
                                    self.spec.eval_timeout_s, self.spec.address)
+            aborted = True
             try:
                 complete = self._run_phase(index, phase, opt, backend)
-            finally:
-                backend.close()
+                aborted = False
+            finally:  # a cancelled or crashed job would discard the evaluations in flight: stop them at once
+                backend.close(abort=aborted)
             self._last_spreads = opt.spread_history
         (self.out / "policy.json").write_text(json.dumps(opt.state_dict()) + "\n")
 

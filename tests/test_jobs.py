@@ -5,12 +5,14 @@ import os
 import signal
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from optim.backends import EnvSpec, InlineBackend, LocalBackend
-from optim.jobs import JobManager, JobSpec, export_gait, read_history, run_job
+from optim.jobs import JobManager, JobSpec, _alive, export_gait, read_history, run_job
 from optim.store import Store
 from optim.study import load_preset
 from solver.body import BodyConfig
@@ -136,6 +138,43 @@ def test_cancel_a_running_job(tmp_path):
     info = manager.wait(job, 30)
     assert info.status == "cancelled" and "cancelled" in info.error
     assert [j.id for j in manager.list()] == [job]
+
+
+def _pool_workers(pid):
+    """The evaluation workers (spawned multiprocessing children) of process `pid` (Linux /proc)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmdline = (stat.parent / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z" and b"spawn_main" in cmdline:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def test_cancelling_a_fluid_job_stops_its_evaluations_in_flight(tmp_path):
+    """Cancelled while its worker is inside a 30-period `coarse` evaluation (a minute or more): the job stops within
+    seconds instead of waiting for a result it would discard, and its worker is gone."""
+    manager = JobManager(tmp_path)
+    job = manager.start(JobSpec(study=load_preset("testA"), strategy="target", target_grid="coarse", target_updates=1,
+                                workers=1, record_frames=False))
+    pid = manager.store.job(job)["pid"]
+    workers = []
+    try:
+        assert wait_until(lambda: _pool_workers(pid), 120, step=0.5)
+        workers = _pool_workers(pid)
+        time.sleep(5)  # the worker has built its grid and is stepping
+        manager.cancel(job)
+        info = manager.wait(job, 30)  # an evaluation takes over a minute: waiting for it would time out here
+        assert info.status == "cancelled"
+        assert [e["type"] for e in manager.history(job)] == ["phase"]  # no evaluation finished, none recorded
+        assert wait_until(lambda: not any(_alive(w) for w in workers), 10)
+    finally:  # whatever happened, leave no process behind
+        for p in [pid, *workers]:
+            if _alive(p):
+                os.kill(p, signal.SIGKILL)
 
 
 def test_job_spec_validation_names_the_field():
