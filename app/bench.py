@@ -174,7 +174,7 @@ def bench_transfer(preset: str = "testA", target_grid: str = "coarse", seeds: in
             break
         best = max((v for r in runs.values() for v in r["objectives"] if v is not None), default=None)
         for r in runs.values():
-            r["evaluations_to_98"] = _evaluations_to(r["objectives"], 0.98 * best) if best is not None else None
+            r["evaluations_to_98"] = evaluations_to(r["objectives"], 0.98 * best) if best is not None else None
             r["target_evaluations"] = len(r["objectives"])
             r["best"] = max((v for v in r["objectives"] if v is not None), default=None)
         result["seeds"][seed] = {"best": best, "runs": runs}
@@ -182,7 +182,7 @@ def bench_transfer(preset: str = "testA", target_grid: str = "coarse", seeds: in
     return result
 
 
-def _evaluations_to(objectives, level: float) -> int | None:
+def evaluations_to(objectives, level: float) -> int | None:
     best = float("-inf")
     for k, v in enumerate(objectives, start=1):
         if v is not None:

@@ -1,11 +1,11 @@
 """The appendix-C benchmark's bookkeeping: evaluations needed to reach 98 % of the best, and CTL's saving."""
-from app.bench import TRANSFER_STRATEGIES, _evaluations_to, _transfer_summary
+from app.bench import TRANSFER_STRATEGIES, evaluations_to, _transfer_summary
 
 
 def test_evaluations_to_a_level_counts_failures_and_uses_the_running_best():
-    assert _evaluations_to([0.1, None, 0.5, 0.49, 1.0], 0.98) == 5
-    assert _evaluations_to([0.99, 0.2], 0.98) == 1
-    assert _evaluations_to([None, 0.5], 0.98) is None
+    assert evaluations_to([0.1, None, 0.5, 0.49, 1.0], 0.98) == 5
+    assert evaluations_to([0.99, 0.2], 0.98) == 1
+    assert evaluations_to([None, 0.5], 0.98) is None
 
 
 def test_summary_reports_the_mean_over_seeds_that_got_there_and_the_ctl_saving():
