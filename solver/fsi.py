@@ -17,8 +17,9 @@ One fluid step of the finest level (dt) couples explicitly (paper Sec. II, Fig. 
 The window follows the body's centroid between coarse steps. A run from rest lasts `cycles` gait periods; the
 metrics (`solver.metrics`) come from the last one: U_t from the centroid displacement over the period, W_tot the
 integral of P_tot = sum tau_i dq_i/dt. The record's `per_cycle` holds the same metrics for every period from rest
-(so a run of N cycles also gives the objective of every shorter run, and shows how close it is to periodic). A run that diverges (non-finite fields, Mach or tau limits, the body
-leaving the finest level) stops and returns a failed record with the reason; it never raises into the caller.
+(so a run of N cycles also gives the objective of every shorter run, and shows how close it is to periodic). A run
+that diverges (non-finite fields, Mach or tau limits, the body leaving the finest level) stops and returns a failed
+record with the reason; it never raises into the caller.
 """
 from __future__ import annotations
 

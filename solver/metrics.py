@@ -5,7 +5,7 @@
 - efficiency objective (Eq. 21): F_eta = E_k / W_tot, E_k = 0.5 m U_t^2, m the body (solid) mass;
 - speed objective (Eq. 22, minus sign restored): F_U = U_t - 10 H(W_tot - W_target) (W_tot - W_target)^2.
 
-Every environment returns one *metric record*, a flat dict with the same keys everywhere (CLI `--json`, store, UI,
+Every environment returns one *metric record*, a dict with the same keys everywhere (CLI `--json`, store, UI,
 export): `status` ("ok" or a failure kind), `reason`, `speed`, `work`, `positive_work`, `negative_work`, `net_work`,
 `efficiency`, `speed_score`, `rotation`, `displacement`, `fidelity`, `wall_s` (the fluid solver adds `per_cycle`:
 `speed`, `net_work`, `efficiency`, `speed_score` of every period from rest). Units: CASES.md (speed in U_ref,
