@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import time
+from typing import Callable
 
 import numpy as np
 
@@ -133,7 +134,8 @@ TRANSFER_STRATEGIES = ("target", "ctl", "cmaes", "cmaes-warm")
 
 
 def bench_transfer(preset: str = "testA", target_grid: str = "coarse", seeds: int = 3, out: str = "runs/bench-transfer",
-                   cycles: int | None = None, target_updates: int = 30, workers: int | None = None) -> dict:
+                   cycles: int | None = None, target_updates: int = 30, workers: int | None = None,
+                   progress: Callable[[str], None] | None = None) -> dict:
     """Appendix C: per seed, PPO from a random policy on the target task, PPO with controlled transfer learning,
     and CMA-ES cold and warm-started, with the same population; for each, the number of target (fluid)
     evaluations needed to reach 98 % of the best objective any of them found for that seed, and the wall time.
@@ -141,7 +143,7 @@ def bench_transfer(preset: str = "testA", target_grid: str = "coarse", seeds: in
     `cycles` shortens every fluid evaluation (default: the preset's 30; say so when quoting the figures). All jobs
     share one workspace, so an evaluation repeated by two strategies is computed once (each still counts it).
     `cycle_objectives` lists, per evaluation, its objective over every period from rest (None for records stored
-    before the solver reported them)."""
+    before the solver reported them). `progress` receives a line as each job ends."""
     import time
     from dataclasses import replace
     from pathlib import Path
@@ -166,6 +168,11 @@ def bench_transfer(preset: str = "testA", target_grid: str = "coarse", seeds: in
             runs[strategy] = {"objectives": [e["objective"] for e in events], "wall_s": time.perf_counter() - start,
                               "status": job.status, "designs": [e["design"] for e in events],
                               "cycle_objectives": [study.objective.per_cycle(e["metrics"]) for e in events]}
+            if progress is not None:
+                run = runs[strategy]
+                best = max((v for v in run["objectives"] if v is not None), default=None)
+                progress(f"seed {seed} {strategy}: {job.status}, {len(run['objectives'])} fluid evaluations, best "
+                         f"{'-' if best is None else f'{best:.5g}'}, {run['wall_s']:.0f} s")
             if job.status in ("cancelled", "interrupted"):  # SIGTERM or Ctrl-C: stop the benchmark, not just the job
                 result["stopped"] = f"job {strategy}-s{seed} {job.status}; rerun the same command to continue " \
                                     f"(its evaluations are in {root}'s store)"

@@ -438,8 +438,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.target == "transfer":
         from app.bench import bench_transfer
 
+        print(f"swimopt: bench transfer: jobs in {args.out} (follow them with: swimopt jobs --workspace {args.out})",
+              file=sys.stderr, flush=True)
         result = bench_transfer(args.preset, args.target_grid, args.seeds, args.out, args.cycles, args.target_updates,
-                                args.workers)
+                                args.workers, progress=lambda line: print(f"  {line}", file=sys.stderr, flush=True))
         if args.json:
             print(json.dumps(result))
         else:

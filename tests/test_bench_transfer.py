@@ -37,3 +37,28 @@ def test_a_cancelled_job_stops_the_benchmark(monkeypatch, tmp_path):
     result = bench_transfer("testA", "coarse", seeds=2, out=str(tmp_path), cycles=1, target_updates=1)
     assert started == ["target"]
     assert "target-s0 cancelled" in result["stopped"] and result["seeds"] == {}
+
+
+def test_the_benchmark_runs_every_strategy_and_counts_its_target_evaluations(tmp_path):
+    """End to end with the surrogate standing in for the target task (milliseconds per evaluation): every strategy
+    runs, the counts to 98 % are consistent with its objectives, the best is the best any of them found, CTL starts
+    the target task from the pre-trained policy (its first batch beats a random policy's), and each finished job
+    is reported as it ends."""
+    import numpy as np
+
+    from app.bench import bench_transfer
+
+    lines = []
+    result = bench_transfer("testA", "surrogate", seeds=1, out=str(tmp_path), target_updates=3, progress=lines.append)
+    runs = result["seeds"][0]["runs"]
+    assert set(runs) == set(TRANSFER_STRATEGIES) and len(lines) == len(TRANSFER_STRATEGIES)
+    assert all(line.startswith("seed 0 ") and "finished" in line for line in lines)
+    best = result["seeds"][0]["best"]
+    assert best == max(v for r in runs.values() for v in r["objectives"])
+    for r in runs.values():
+        assert r["target_evaluations"] == len(r["objectives"]) == len(r["designs"]) == len(r["cycle_objectives"])
+        k = r["evaluations_to_98"]
+        assert k is None or max(r["objectives"][:k]) >= 0.98 * best > (max(r["objectives"][:k - 1]) if k > 1 else -1)
+        assert all(c is None for c in r["cycle_objectives"])  # the surrogate's motion is periodic from the start
+    assert len(runs["target"]["objectives"]) == 3 * result["population"]
+    assert np.mean(runs["ctl"]["objectives"][:6]) > np.mean(runs["target"]["objectives"][:6])
