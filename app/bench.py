@@ -2,11 +2,12 @@
 from __future__ import annotations
 
 import time
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
 from optim.study import load_preset
+from solver.errors import ConfigError
 from solver.surrogate import SurrogateEnvironment
 
 
@@ -135,7 +136,8 @@ TRANSFER_STRATEGIES = ("target", "ctl", "cmaes", "cmaes-warm")
 
 def bench_transfer(preset: str = "testA", target_grid: str = "coarse", seeds: int = 3, out: str = "runs/bench-transfer",
                    cycles: int | None = None, target_updates: int = 30, workers: int | None = None,
-                   progress: Callable[[str], None] | None = None) -> dict:
+                   progress: Callable[[str], None] | None = None,
+                   strategies: Sequence[str] = TRANSFER_STRATEGIES) -> dict:
     """Appendix C: per seed, PPO from a random policy on the target task, PPO with controlled transfer learning,
     and CMA-ES cold and warm-started, with the same population; for each, the number of target (fluid)
     evaluations needed to reach 98 % of the best objective any of them found for that seed, and the wall time.
@@ -143,7 +145,8 @@ def bench_transfer(preset: str = "testA", target_grid: str = "coarse", seeds: in
     `cycles` shortens every fluid evaluation (default: the preset's 30; say so when quoting the figures). All jobs
     share one workspace, so an evaluation repeated by two strategies is computed once (each still counts it).
     `cycle_objectives` lists, per evaluation, its objective over every period from rest (None for records stored
-    before the solver reported them). `progress` receives a line as each job ends."""
+    before the solver reported them). `progress` receives a line at the start and as each job ends. `strategies`: a subset of
+    TRANSFER_STRATEGIES, run in that order (the 98 % level is then that of the best among them)."""
     import time
     from dataclasses import replace
     from pathlib import Path
@@ -151,15 +154,22 @@ def bench_transfer(preset: str = "testA", target_grid: str = "coarse", seeds: in
     from optim.jobs import JobSpec, read_history, run_job
     from solver.case import CaseConfig
 
+    unknown = [name for name in strategies if name not in TRANSFER_STRATEGIES]
+    if unknown or not strategies:
+        raise ConfigError("strategies", ",".join(strategies), f"must be one or more of {', '.join(TRANSFER_STRATEGIES)}")
+    strategies = [name for name in TRANSFER_STRATEGIES if name in strategies]
     study = load_preset(preset)
     if cycles is not None:
         study = replace(study, case=CaseConfig(**{**study.case.to_dict(), "cycles": cycles}))
     root = Path(out)
+    if progress is not None:
+        progress(f"jobs in {root} (follow them with: swimopt jobs --workspace {root})")
     result: dict = {"preset": preset, "target_grid": target_grid, "cycles": study.case.cycles,
-                    "population": study.parallel_envs, "target_updates": target_updates, "seeds": {}}
+                    "population": study.parallel_envs, "target_updates": target_updates, "strategies": strategies,
+                    "seeds": {}}
     for seed in range(seeds):
         runs = {}
-        for strategy in TRANSFER_STRATEGIES:
+        for strategy in strategies:
             spec = JobSpec(study=study, strategy=strategy, target_grid=target_grid, seed=seed,
                            target_updates=target_updates, workers=workers, record_frames=False)
             start = time.perf_counter()
@@ -203,11 +213,13 @@ def _transfer_summary(seeds: dict) -> dict:
     """Mean evaluations to 98 % per strategy (over the seeds where it got there) and CTL's saving over PPO."""
     out: dict = {}
     for strategy in TRANSFER_STRATEGIES:
-        counts = [s["runs"][strategy]["evaluations_to_98"] for s in seeds.values()]
+        counts = [s["runs"][strategy]["evaluations_to_98"] for s in seeds.values() if strategy in s["runs"]]
+        if not counts:
+            continue
         reached = [c for c in counts if c is not None]
         out[strategy] = {"mean_evaluations_to_98": float(np.mean(reached)) if reached else None,
                          "reached": f"{len(reached)}/{len(counts)}"}
-    ppo, ctl = out["target"]["mean_evaluations_to_98"], out["ctl"]["mean_evaluations_to_98"]
+    ppo, ctl = (out.get(name, {}).get("mean_evaluations_to_98") for name in ("target", "ctl"))
     out["ctl_saving_vs_target"] = None if not (ppo and ctl) else 1.0 - ctl / ppo
     return out
 

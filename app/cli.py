@@ -149,6 +149,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target-grid", default="coarse", help="fluid grid of the target task (transfer)")
     p.add_argument("--seeds", type=int, default=3, help="seeds (transfer)")
     p.add_argument("--target-updates", type=int, default=30, help="updates on the target task (transfer)")
+    p.add_argument("--strategies", default="target,ctl,cmaes,cmaes-warm",
+                   help="strategies to compare, comma-separated (transfer; default all four)")
     p.add_argument("--workers", type=int, help="parallel fluid evaluations (transfer; default the cores)")
     p.add_argument("--out", default="runs/bench-transfer", help="workspace of the transfer benchmark's jobs")
     p.add_argument("--grid", default="coarse,default",
@@ -438,10 +440,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.target == "transfer":
         from app.bench import bench_transfer
 
-        print(f"swimopt: bench transfer: jobs in {args.out} (follow them with: swimopt jobs --workspace {args.out})",
-              file=sys.stderr, flush=True)
         result = bench_transfer(args.preset, args.target_grid, args.seeds, args.out, args.cycles, args.target_updates,
-                                args.workers, progress=lambda line: print(f"  {line}", file=sys.stderr, flush=True))
+                                args.workers, progress=lambda line: print(f"  {line}", file=sys.stderr, flush=True),
+                                strategies=[name.strip() for name in args.strategies.split(",") if name.strip()])
         if args.json:
             print(json.dumps(result))
         else:

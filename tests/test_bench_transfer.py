@@ -51,8 +51,9 @@ def test_the_benchmark_runs_every_strategy_and_counts_its_target_evaluations(tmp
     lines = []
     result = bench_transfer("testA", "surrogate", seeds=1, out=str(tmp_path), target_updates=3, progress=lines.append)
     runs = result["seeds"][0]["runs"]
-    assert set(runs) == set(TRANSFER_STRATEGIES) and len(lines) == len(TRANSFER_STRATEGIES)
-    assert all(line.startswith("seed 0 ") and "finished" in line for line in lines)
+    assert set(runs) == set(TRANSFER_STRATEGIES) and len(lines) == 1 + len(TRANSFER_STRATEGIES)
+    assert lines[0].startswith(f"jobs in {tmp_path}")
+    assert all(line.startswith("seed 0 ") and "finished" in line for line in lines[1:])
     best = result["seeds"][0]["best"]
     assert best == max(v for r in runs.values() for v in r["objectives"])
     for r in runs.values():
@@ -62,3 +63,14 @@ def test_the_benchmark_runs_every_strategy_and_counts_its_target_evaluations(tmp
         assert all(c is None for c in r["cycle_objectives"])  # the surrogate's motion is periodic from the start
     assert len(runs["target"]["objectives"]) == 3 * result["population"]
     assert np.mean(runs["ctl"]["objectives"][:6]) > np.mean(runs["target"]["objectives"][:6])
+
+
+def test_a_subset_of_strategies_is_compared_among_themselves(tmp_path):
+    from app.bench import bench_transfer
+
+    result = bench_transfer("testA", "surrogate", seeds=1, out=str(tmp_path), target_updates=2,
+                            strategies=["ctl", "target"])
+    runs = result["seeds"][0]["runs"]
+    assert list(runs) == ["target", "ctl"] == result["strategies"]  # the benchmark's order
+    assert result["seeds"][0]["best"] == max(v for r in runs.values() for v in r["objectives"])
+    assert set(result["summary"]) == {"target", "ctl", "ctl_saving_vs_target"}

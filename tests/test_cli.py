@@ -52,6 +52,7 @@ def test_fluid_evaluation_says_whether_the_run_reached_its_periodic_regime(capsy
     (["evaluate", "--preset", "ref3", "--set", "A7=0.1"], "--set = 'A7'"),
     (["evaluate", "--preset", "ref3", "--gait", "missing.json"], "file not found"),
     (["optimize", "--preset", "testA", "--objective", "speed", "--out", "x"], "preset testA is defined for efficiency"),
+    (["bench", "transfer", "--strategies", "ctl,ppo"], "strategies = 'ctl,ppo': must be one or more of target, ctl"),
 ])
 def test_bad_input_is_one_clear_line(capsys, args, needle):
     assert main(args) == 2
