@@ -1,8 +1,8 @@
 """Figures of docs/optimisation.md from the JSON of `swimopt bench transfer ... --json` (SVG, no plotting library).
 
-    python docs/optimisation/transfer_figures.py RESULT.json
+    python docs/optimisation/transfer_figures.py RESULT.json [PREFIX]
 
-Writes, with P = transfer_{cycles}cycles (the evaluations' length), per seed, docs/optimisation/P_s{seed}_convergence.svg
+Writes, with P = PREFIX (default transfer_{cycles}cycles, the evaluations' length), per seed, docs/optimisation/P_s{seed}_convergence.svg
 (best objective so far against the number of target (fluid) evaluations, one line per strategy, the 98 % level
 dashed) and P_s{seed}_designs.svg (every fluid evaluation's design in the (A1, A2) plane over the feasible set
 0 <= A2 <= A1 <= 1 of testA); with more than one seed also P_seeds_convergence.svg: per strategy, the mean over the
@@ -37,9 +37,9 @@ def best_so_far(objectives):
     return np.maximum.accumulate(vals)
 
 
-def main(path):
+def main(path, prefix=None):
     result = json.loads(pathlib.Path(path).read_text())
-    prefix = f"transfer_{result['cycles']}cycles"
+    prefix = prefix or f"transfer_{result['cycles']}cycles"
     for seed, data in result["seeds"].items():
         series, groups = [], []
         for strategy, run in data["runs"].items():
@@ -138,4 +138,4 @@ def periods_figures(result, prefix):
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1]))
+    sys.exit(main(*sys.argv[1:3]))
