@@ -145,7 +145,9 @@ def bench_transfer(preset: str = "testA", target_grid: str = "coarse", seeds: in
     `cycles` shortens every fluid evaluation (default: the preset's 30; say so when quoting the figures). All jobs
     share one workspace, so an evaluation repeated by two strategies is computed once (each still counts it).
     `cycle_objectives` lists, per evaluation, its objective over every period from rest (None for records stored
-    before the solver reported them). `progress` receives a line at the start and as each job ends. `strategies`: a subset of
+    before the solver reported them); with them, `evaluations_to_98_periodic` counts the same way with evaluations
+    not periodic to PERIODIC_TOL (objective still changing over the last period) counted as failed, and
+    `summary.periodic` averages those counts. `progress` receives a line at the start and as each job ends. `strategies`: a subset of
     TRANSFER_STRATEGIES, run in that order (the 98 % level is then that of the best among them)."""
     import time
     from dataclasses import replace
@@ -189,14 +191,45 @@ def bench_transfer(preset: str = "testA", target_grid: str = "coarse", seeds: in
                 break
         if "stopped" in result:
             break
-        best = max((v for r in runs.values() for v in r["objectives"] if v is not None), default=None)
-        for r in runs.values():
-            r["evaluations_to_98"] = evaluations_to(r["objectives"], 0.98 * best) if best is not None else None
-            r["target_evaluations"] = len(r["objectives"])
-            r["best"] = max((v for v in r["objectives"] if v is not None), default=None)
-        result["seeds"][seed] = {"best": best, "runs": runs}
+        result["seeds"][seed] = _seed_counts(runs)
     result["summary"] = _transfer_summary(result["seeds"])
+    result["summary"]["periodic"] = (_transfer_summary(result["seeds"], "evaluations_to_98_periodic")
+                                     if all(s["best_periodic"] is not None for s in result["seeds"].values()) else None)
     return result
+
+
+def _seed_counts(runs: dict) -> dict:
+    """Per strategy: evaluations to 98 % of the best any strategy found; with per-period objectives, the same with
+    the evaluations not periodic to PERIODIC_TOL counted as failed (their objective is a transient's)."""
+    best = max((v for r in runs.values() for v in r["objectives"] if v is not None), default=None)
+    periodic = {}
+    for name, r in runs.items():
+        changes = [last_period_change(c) for c in r["cycle_objectives"]]
+        known = all(c is not None for c, v in zip(changes, r["objectives"]) if v is not None)
+        periodic[name] = [v if c is not None and c <= PERIODIC_TOL else None for v, c in zip(r["objectives"], changes)] \
+            if known else None
+        r["not_periodic"] = sum(c is not None and c > PERIODIC_TOL for c in changes) if known else None
+    have = all(v is not None for v in periodic.values())
+    best_periodic = max((v for o in periodic.values() for v in o if v is not None), default=None) if have else None
+    for name, r in runs.items():
+        r["evaluations_to_98"] = evaluations_to(r["objectives"], 0.98 * best) if best is not None else None
+        r["evaluations_to_98_periodic"] = (evaluations_to(periodic[name], 0.98 * best_periodic)
+                                           if best_periodic is not None else None)
+        r["target_evaluations"] = len(r["objectives"])
+        r["best"] = max((v for v in r["objectives"] if v is not None), default=None)
+    return {"best": best, "best_periodic": best_periodic, "runs": runs}
+
+
+PERIODIC_TOL = 0.05  # an evaluation whose objective changes by more over its last period is not yet periodic
+
+
+def last_period_change(cycle_objectives: Sequence[float | None] | None) -> float | None:
+    """Relative change of the objective over the last period; None without per-period objectives (the surrogate,
+    records stored before the solver kept them, a single period); inf when it cannot be formed (zero or missing)."""
+    if not cycle_objectives or len(cycle_objectives) < 2:
+        return None
+    a, b = cycle_objectives[-2:]
+    return abs(b - a) / abs(b) if a is not None and b else float("inf")
 
 
 def evaluations_to(objectives, level: float) -> int | None:
@@ -209,11 +242,11 @@ def evaluations_to(objectives, level: float) -> int | None:
     return None
 
 
-def _transfer_summary(seeds: dict) -> dict:
+def _transfer_summary(seeds: dict, key: str = "evaluations_to_98") -> dict:
     """Mean evaluations to 98 % per strategy (over the seeds where it got there) and CTL's saving over PPO."""
     out: dict = {}
     for strategy in TRANSFER_STRATEGIES:
-        counts = [s["runs"][strategy]["evaluations_to_98"] for s in seeds.values() if strategy in s["runs"]]
+        counts = [s["runs"][strategy][key] for s in seeds.values() if strategy in s["runs"]]
         if not counts:
             continue
         reached = [c for c in counts if c is not None]

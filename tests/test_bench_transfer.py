@@ -1,4 +1,6 @@
 """The appendix-C benchmark's bookkeeping: evaluations needed to reach 98 % of the best, and CTL's saving."""
+import pytest
+
 from app.bench import TRANSFER_STRATEGIES, evaluations_to, _transfer_summary
 
 
@@ -73,4 +75,22 @@ def test_a_subset_of_strategies_is_compared_among_themselves(tmp_path):
     runs = result["seeds"][0]["runs"]
     assert list(runs) == ["target", "ctl"] == result["strategies"]  # the benchmark's order
     assert result["seeds"][0]["best"] == max(v for r in runs.values() for v in r["objectives"])
-    assert set(result["summary"]) == {"target", "ctl", "ctl_saving_vs_target"}
+    assert set(result["summary"]) == {"target", "ctl", "ctl_saving_vs_target", "periodic"}
+    assert result["summary"]["periodic"] is None  # the surrogate has no per-period objectives
+
+
+def test_a_transient_objective_does_not_set_the_periodic_level():
+    """An evaluation whose objective still changes by 40 % over its last period (a transient, not a periodic gait)
+    is the best as measured, so nothing else reaches 98 % of it; counted as failed, the level is the best periodic
+    evaluation's and both strategies get there."""
+    from app.bench import _seed_counts, last_period_change
+
+    steady = lambda v: [0.5 * v, v, v]  # noqa: E731  (objective per period from rest, periodic to 0 % at the end)
+    runs = {"target": {"objectives": [0.5, 0.9, 1.0], "cycle_objectives": [steady(0.5), steady(0.9), steady(1.0)]},
+            "ctl": {"objectives": [2.0, 0.99], "cycle_objectives": [[0.0, 1.2, 2.0], steady(0.99)]}}
+    seed = _seed_counts(runs)
+    assert last_period_change([0.0, 1.2, 2.0]) == pytest.approx(0.4) and last_period_change([1.0]) is None
+    assert seed["best"] == 2.0 and seed["best_periodic"] == 1.0
+    assert runs["target"]["evaluations_to_98"] is None and runs["ctl"]["evaluations_to_98"] == 1
+    assert runs["target"]["evaluations_to_98_periodic"] == 3 and runs["ctl"]["evaluations_to_98_periodic"] == 2
+    assert runs["ctl"]["not_periodic"] == 1 and runs["target"]["not_periodic"] == 0

@@ -9,11 +9,11 @@ dashed) and P_s{seed}_designs.svg (every fluid evaluation's design in the (A1, A
 seeds of the best objective so far as a fraction of that seed's best (found by any strategy).
 
 When the evaluations carry their per-period objectives (`cycle_objectives`), also P_periods.svg (the objective of
-each strategy's best design over the periods from rest, as a fraction of its last period's) and P_short_vs_long.svg
-(every distinct design's objective over period SHORT against over the last), and prints, as JSON, how a
-SHORT-period task would have ranked the same evaluations (the rank correlation of the two objectives, the full
-objective of the design best over period SHORT, the evaluations to 98 % per strategy with the period-SHORT objective
-in place of the full one) and how periodic the last period is (relative change of the objective over it).
+each strategy's best design over the periods from rest) and P_short_vs_long.svg (every distinct design's objective
+over period SHORT against over the last), and prints, as JSON, how a SHORT-period task would have ranked the same
+evaluations (the rank correlation of the two objectives, the full objective of the design best over period SHORT,
+the evaluations to 98 % per strategy with the period-SHORT objective in place of the full one) and the evaluations
+that are not periodic (objective changing by more than the benchmark's PERIODIC_TOL over the last period).
 """
 import json
 import pathlib
@@ -91,49 +91,48 @@ def spearman(a, b):
 
 
 def periods_figures(result, prefix):
-    """The per-period objectives: how far from periodic the evaluations are after SHORT periods, and how a SHORT-period
-    task would have ranked them."""
-    from app.bench import evaluations_to
+    """The per-period objectives: the best design of each strategy period by period, how a SHORT-period task would
+    have ranked the same evaluations, and which evaluations are not periodic (the benchmark's
+    `evaluations_to_98_periodic` counts those as failed)."""
+    from app.bench import PERIODIC_TOL, evaluations_to, last_period_change
 
-    stats, curves, groups = {"short_period": SHORT, "seeds": {}}, [], []
+    stats, curves, groups = {"short_period": SHORT, "periodic_tol": PERIODIC_TOL, "seeds": {}}, [], []
     for seed, data in result["seeds"].items():
-        distinct = {}
-        seed_stats = {}
+        distinct, short_all = {}, {}
         for strategy, run in data["runs"].items():
-            cyc = [c for c in run.get("cycle_objectives", [])]
-            short = [None if c is None or c[SHORT - 1] is None else c[SHORT - 1] for c in cyc]
-            for x, c in zip(run["designs"], cyc):
-                if c is not None and None not in (c[SHORT - 1], c[-2], c[-1]):
-                    distinct[tuple(np.round(x, 12))] = (c[SHORT - 1], c[-1], strategy, abs(c[-1] - c[-2]) / abs(c[-1]))
-            best_short = max((v for v in short if v is not None), default=None)
-            seed_stats[strategy] = {"best_short": best_short, "short_objectives": short}
-            if run["objectives"] and any(c for c in cyc):
-                k = int(np.nanargmax([-np.inf if v is None else v for v in run["objectives"]]))
+            cyc = run["cycle_objectives"]
+            short_all[strategy] = [None if c is None else c[SHORT - 1] for c in cyc]
+            for x, v, c in zip(run["designs"], run["objectives"], cyc):
+                if c is not None and v is not None and c[SHORT - 1] is not None:
+                    distinct[tuple(np.round(x, 12))] = {"short": c[SHORT - 1], "full": v, "strategy": strategy,
+                                                        "change": last_period_change(c), "design": x}
+            if run["best"] is not None:
+                k = run["objectives"].index(run["best"])
                 if cyc[k] is not None:
-                    c = np.array(cyc[k], float)
-                    curves.append((np.arange(1, len(c) + 1), c / c[-1], f"{LABELS.get(strategy, strategy)}, seed {seed}"))
-        best = max(v for s_ in seed_stats.values() for v in s_["short_objectives"] if v is not None)
-        for s_ in seed_stats.values():
-            s_["evaluations_to_98_short"] = evaluations_to(s_.pop("short_objectives"), 0.98 * best)
-        pairs = np.array([v[:2] for v in distinct.values()], float)
-        top_short = max(distinct.values(), key=lambda v: v[0])
-        stats["seeds"][seed] = {"distinct_designs": len(distinct), "spearman_short_vs_full": spearman(pairs[:, 0], pairs[:, 1]),
-                                "full_objective_of_the_short_best": top_short[1] / data["best"],
-                                "last_period_change": {"median": float(np.median([v[3] for v in distinct.values()])),
-                                                       "max": float(max(v[3] for v in distinct.values()))},
-                                "strategies": seed_stats}
+                    x = ", ".join(f"{v:.2f}" for v in run["designs"][k])
+                    curves.append((np.arange(1, len(cyc[k]) + 1), np.array(cyc[k], float),
+                                   f"{LABELS.get(strategy, strategy)}, seed {seed} ({x})"))
+        best_short = max(v for r in short_all.values() for v in r if v is not None)
+        values = list(distinct.values())
+        top_short = max(values, key=lambda v: v["short"])
+        stats["seeds"][seed] = {
+            "distinct_designs": len(values), "best": data["best"], "best_periodic": data["best_periodic"],
+            "spearman_short_vs_full": spearman([v["short"] for v in values], [v["full"] for v in values]),
+            "full_objective_of_the_short_best_over_best_periodic": top_short["full"] / data["best_periodic"],
+            "last_period_change_median": float(np.median([v["change"] for v in values])),
+            "not_periodic": [{"strategy": v["strategy"], "design": v["design"], "objective": v["full"],
+                              "last_period_change": v["change"]} for v in values if v["change"] > PERIODIC_TOL],
+            "evaluations_to_98_short": {name: evaluations_to(o, 0.98 * best_short) for name, o in short_all.items()}}
         for strategy in LABELS:
-            pts = np.array([v[:2] for v in distinct.values() if v[2] == strategy], float).reshape(-1, 2)
+            pts = np.array([(v["short"], v["full"]) for v in values if v["strategy"] == strategy], float).reshape(-1, 2)
             if len(pts):
                 groups.append((pts[:, 0], pts[:, 1], f"{LABELS[strategy]}, seed {seed} ({len(pts)})"))
-    svg_plot(HERE / f"{prefix}_periods.svg", curves, xlabel="period from rest",
-             ylabel="objective over that period / over the last", title="Best design of each strategy: approach to "
-             "the periodic regime", hlines=[(1.0, "periodic value")], legend_frac=0.55)
-    allp = np.concatenate([g[0] for g in groups] + [g[1] for g in groups])
-    lim = (0.0, 1.05 * float(allp.max()))
+    svg_plot(HERE / f"{prefix}_periods.svg", curves, xlabel="period from rest", ylabel="objective over that period",
+             title="Best design (A1, A2) of each strategy, period by period", legend_frac=0.55)
+    top = 1.05 * max(float(np.max(g[k])) for g in groups for k in (0, 1))
     svg_scatter(HERE / f"{prefix}_short_vs_long.svg", groups, xlabel=f"objective over period {SHORT}",
                 ylabel=f"objective over period {result['cycles']}", title="Every distinct fluid evaluation",
-                xlim=lim, ylim=lim, outline=[(lim[0], lim[0]), (lim[1], lim[1])])
+                xlim=(0.0, top), ylim=(0.0, top), outline=[(0.0, 0.0), (top, top)])
     return stats
 
 
