@@ -446,8 +446,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(result))
         else:
-            for strategy, s in result["summary"].items():
+            summary = dict(result["summary"])
+            periodic = summary.pop("periodic")
+            for strategy, s in summary.items():
                 print(f"{strategy:22s} {s}")
+            for strategy, s in (periodic or {}).items():
+                print(f"{strategy + ' (periodic)':22s} {s}")
         if "stopped" in result:
             print(f"swimopt: bench transfer stopped: {result['stopped']}", file=sys.stderr)
             return 1
