@@ -6,7 +6,8 @@ Writes, with P = PREFIX (default transfer_{cycles}cycles, the evaluations' lengt
 (best objective so far against the number of target (fluid) evaluations, one line per strategy, the 98 % level
 dashed) and P_s{seed}_designs.svg (every fluid evaluation's design in the (A1, A2) plane over the feasible set
 0 <= A2 <= A1 <= 1 of testA); with more than one seed also P_seeds_convergence.svg: per strategy, the mean over the
-seeds of the best objective so far as a fraction of that seed's best (found by any strategy).
+seeds of the best objective so far as a fraction of that seed's best (found by any strategy; with per-period
+objectives, of the best periodic one, evaluations not yet periodic counting as failed).
 
 When the evaluations carry their per-period objectives (`cycle_objectives`), also P_periods.svg (the objective of
 each strategy's best design over the periods from rest) and P_short_vs_long.svg (every distinct design's objective
@@ -69,9 +70,19 @@ def main(path, prefix=None):
 def seeds_figure(result, prefix):
     """Mean over seeds of best-so-far / the seed's best, per strategy, over the evaluations every seed ran."""
     series = []
+    from app.bench import PERIODIC_TOL, last_period_change
+
+    periodic = all(d.get("best_periodic") is not None for d in result["seeds"].values())
+
+    def objectives(run):  # with per-period objectives: the evaluations not yet periodic count as failed
+        if not periodic:
+            return run["objectives"]
+        return [v if (c := last_period_change(k)) is not None and c <= PERIODIC_TOL else None
+                for v, k in zip(run["objectives"], run["cycle_objectives"])]
+
     for strategy in LABELS:
-        curves = [best_so_far(d["runs"][strategy]["objectives"]) / d["best"] for d in result["seeds"].values()
-                  if d["runs"].get(strategy, {}).get("objectives")]
+        curves = [best_so_far(objectives(d["runs"][strategy])) / d["best_periodic" if periodic else "best"]
+                  for d in result["seeds"].values() if d["runs"].get(strategy, {}).get("objectives")]
         if not curves:
             continue
         n = min(len(c) for c in curves)
@@ -79,7 +90,7 @@ def seeds_figure(result, prefix):
         ok = np.isfinite(mean)
         series.append((np.arange(1, n + 1)[ok], mean[ok], f"{LABELS[strategy]} ({len(curves)} seeds)"))
     svg_plot(HERE / f"{prefix}_seeds_convergence.svg", series, xlabel="target (fluid) evaluations",
-             ylabel="best so far / the seed's best (mean over seeds)",
+             ylabel="best so far / the seed's best" + (" periodic" if periodic else "") + " (mean over seeds)",
              title=f"{result['preset']}, {result['target_grid']} grid, {result['cycles']} cycles, "
              f"{len(result['seeds'])} seeds", hlines=[(0.98, "98 %")], ylim=(0.0, 1.02), legend_frac=0.55)
 
