@@ -209,7 +209,7 @@ class SwimmerRun:
         return (self.body.masses[:, None] * self.states[:, :2]).sum(0) / self.body.mass
 
     def run(self, cycles: int) -> dict[str, Any]:
-        """Simulate `cycles` periods; returns the last cycle's raw metrics or a failure (kind, reason)."""
+        """Simulate `cycles` periods; returns the raw metrics of every period from rest or a failure (kind, reason)."""
         grid, period = self.grid, self.gait.period
         coarse_dt = grid.dt
         steps_per_check = max(1, int(round(period / coarse_dt / CHECKS_PER_CYCLE)))
@@ -247,13 +247,10 @@ class SwimmerRun:
         timers["lbm"] -= timers["ibm"] + timers["dynamics"]  # the grid step's time includes the hook
         if self._failure is not None:
             return {"failure": self._failure, "timers": timers, "t": self.t}
-        last = cycles - 1
-        change = boundaries[cycles] - boundaries[last]
-        net, pos, neg = self._energy.get(last, np.zeros(3))
-        per_cycle = {"displacement": np.array([boundaries[k + 1][:2] - boundaries[k][:2] for k in range(cycles)]),
-                     "net_work": np.array([self._energy.get(k, np.zeros(3))[0] for k in range(cycles)])}
-        return {"displacement": change[:2], "rotation": change[2], "net_work": net, "positive_work": pos, "negative_work": neg,
-                "per_cycle": per_cycle, "timers": timers, "t": self.t, "series": self.series}
+        change = np.array([boundaries[k + 1] - boundaries[k] for k in range(cycles)])  # x, y, heading per period
+        energy = np.array([self._energy.get(k, np.zeros(3)) for k in range(cycles)])  # net, positive, negative work
+        return {"displacement": change[:, :2], "rotation": change[-1, 2], "work": energy,
+                "timers": timers, "t": self.t, "series": self.series}
 
     def _sample(self, centroid: np.ndarray) -> None:
         s = self.series
@@ -328,21 +325,17 @@ class LBMEnvironment:
     def _record(self, body, gait, result: dict, wall: float, extra: dict) -> dict:
         case = self.case
         period = gait.period
-        disp = np.asarray(result["displacement"])
-        speed = float(np.hypot(*disp)) / period / case.u_ref
-        e = case.energy_unit
-        net, pos, neg = result["net_work"] / e, result["positive_work"] / e, result["negative_work"] / e
+        speed = np.hypot(*result["displacement"].T) / period / case.u_ref  # per period from rest
+        net, pos, neg = (result["work"] / case.energy_unit).T
         mass = body.mass / case.reference_length**2
+        per_cycle = {"speed": speed, "net_work": net, "efficiency": efficiency(mass, speed, net),
+                     "speed_score": speed_score(speed, net, self.objective)}
         s = result["series"]
         last = [i for i, t in enumerate(s.t) if t >= (self.cycles - 1) * period]  # the last cycle's samples
-        cycle_speed = np.hypot(*result["per_cycle"]["displacement"].T) / period / case.u_ref
-        cycle_work = result["per_cycle"]["net_work"] / e
-        per_cycle = {"speed": cycle_speed, "net_work": cycle_work, "efficiency": efficiency(mass, cycle_speed, cycle_work),
-                     "speed_score": speed_score(cycle_speed, cycle_work, self.objective)}
-        return ok_record(self.fidelity, speed=speed, work=net, positive_work=pos, negative_work=neg, net_work=net,
-                         efficiency=float(efficiency(mass, speed, net)), speed_score=float(speed_score(speed, net, self.objective)),
-                         rotation=float(result["rotation"]),
-                         displacement=disp / case.reference_length, wall_s=wall,
+        return ok_record(self.fidelity, speed=speed[-1], work=net[-1], positive_work=pos[-1], negative_work=neg[-1],
+                         net_work=net[-1], efficiency=per_cycle["efficiency"][-1],
+                         speed_score=per_cycle["speed_score"][-1], rotation=float(result["rotation"]),
+                         displacement=result["displacement"][-1] / case.reference_length, wall_s=wall,
                          per_cycle=per_cycle,
                          times=[s.t[i] for i in last], centroid_path=[s.centroid[i] for i in last],
                          joint_power=[s.joint_power[i] for i in last], **extra)
