@@ -8,6 +8,7 @@ import numpy as np
 
 from optim.study import load_preset
 from solver.errors import ConfigError
+from solver.metrics import last_period_change
 from solver.surrogate import SurrogateEnvironment
 
 
@@ -147,9 +148,9 @@ def bench_transfer(preset: str = "testA", target_grid: str = "coarse", seeds: in
     `cycle_objectives` lists, per evaluation, its objective over every period from rest (None for records stored
     before the solver reported them); with them, `evaluations_to_98_periodic` counts the same way with evaluations
     not periodic to PERIODIC_TOL (objective still changing over the last period) counted as failed, and
-    `summary.periodic` averages those counts. `progress` receives a line at the start and as each job ends. `strategies`: a subset of
-    TRANSFER_STRATEGIES, run in that order (the 98 % level is then that of the best among them)."""
-    import time
+    `summary.periodic` averages those counts. `progress` receives a line at the start and as each job ends.
+    `strategies`: a subset of TRANSFER_STRATEGIES, run in that order (the 98 % level is then that of the best
+    among them)."""
     from dataclasses import replace
     from pathlib import Path
 
@@ -202,13 +203,10 @@ def _seed_counts(runs: dict) -> dict:
     """Per strategy: evaluations to 98 % of the best any strategy found; with per-period objectives, the same with
     the evaluations not periodic to PERIODIC_TOL counted as failed (their objective is a transient's)."""
     best = max((v for r in runs.values() for v in r["objectives"] if v is not None), default=None)
-    periodic = {}
+    periodic = {name: periodic_objectives(r) for name, r in runs.items()}
     for name, r in runs.items():
-        changes = [last_period_change(c) for c in r["cycle_objectives"]]
-        known = all(c is not None for c, v in zip(changes, r["objectives"]) if v is not None)
-        periodic[name] = [v if c is not None and c <= PERIODIC_TOL else None for v, c in zip(r["objectives"], changes)] \
-            if known else None
-        r["not_periodic"] = sum(c is not None and c > PERIODIC_TOL for c in changes) if known else None
+        r["not_periodic"] = None if periodic[name] is None else \
+            sum(v is not None and p is None for v, p in zip(r["objectives"], periodic[name]))
     have = all(v is not None for v in periodic.values())
     best_periodic = max((v for o in periodic.values() for v in o if v is not None), default=None) if have else None
     for name, r in runs.items():
@@ -223,13 +221,13 @@ def _seed_counts(runs: dict) -> dict:
 PERIODIC_TOL = 0.05  # an evaluation whose objective changes by more over its last period is not yet periodic
 
 
-def last_period_change(cycle_objectives: Sequence[float | None] | None) -> float | None:
-    """Relative change of the objective over the last period; None without per-period objectives (the surrogate,
-    records stored before the solver kept them, a single period); inf when it cannot be formed (zero or missing)."""
-    if not cycle_objectives or len(cycle_objectives) < 2:
+def periodic_objectives(run: dict) -> list[float | None] | None:
+    """A strategy's objectives with the evaluations not periodic to PERIODIC_TOL as failures (None); None when a
+    successful evaluation has no per-period objectives (the surrogate, records stored before the solver kept them)."""
+    changes = [last_period_change(c) for c in run["cycle_objectives"]]
+    if any(c is None for c, v in zip(changes, run["objectives"]) if v is not None):
         return None
-    a, b = cycle_objectives[-2:]
-    return abs(b - a) / abs(b) if a is not None and b else float("inf")
+    return [v if c is not None and c <= PERIODIC_TOL else None for v, c in zip(run["objectives"], changes)]
 
 
 def evaluations_to(objectives, level: float) -> int | None:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -31,7 +32,7 @@ from optim.jobs import (STRATEGIES, JobManager, JobSpec, Reporters, export_gait,
                         workspace_of)
 from optim.study import StudyConfig, apply_values, check_parameter_name, load_preset, preset_names
 from solver.errors import ConfigError
-from solver.metrics import OBJECTIVES, ObjectiveConfig
+from solver.metrics import OBJECTIVES, ObjectiveConfig, last_period_change
 
 EXIT_USAGE = 2
 
@@ -268,8 +269,8 @@ def _print_record(record: dict, body, gait) -> None:
     print(f"  objective ({record['objective']['kind']}) = {record['objective']['value']:.6g}"
           f"   [{record['fidelity']}, {record['wall_s'] * 1e3:.2f} ms]")
     cycles = ObjectiveConfig(record["objective"]["kind"]).per_cycle(record)
-    if cycles is not None and len(cycles) >= 2 and None not in cycles[-2:] and cycles[-1] != 0:
-        change = abs(cycles[-1] - cycles[-2]) / abs(cycles[-1])
+    change = last_period_change(cycles)
+    if change is not None and math.isfinite(change):
         verdict = "periodic to 1 %" if change < 0.01 else "not yet periodic: run more cycles"
         print(f"  change of the objective over the last period: {100 * change:.2g} % ({verdict}; "
               f"{len(cycles)} periods from rest, per period in --json's per_cycle)")

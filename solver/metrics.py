@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -105,6 +105,16 @@ def power_integrals(power: np.ndarray, dt: float | np.ndarray, periodic: bool) -
 
     return {"net_work": integrate(power), "positive_work": integrate(np.maximum(power, 0.0)),
             "negative_work": integrate(np.minimum(power, 0.0))}
+
+
+def last_period_change(per_period: Sequence[float | None] | None) -> float | None:
+    """Relative change of a metric over the last period of a run from rest (e.g. `ObjectiveConfig.per_cycle`): how
+    far the run is from periodic. None without per-period values (the surrogate, a single period); inf when it
+    cannot be formed (a missing or zero last value)."""
+    if not per_period or len(per_period) < 2:
+        return None
+    a, b = per_period[-2:]
+    return abs(b - a) / abs(b) if a is not None and b else float("inf")
 
 
 def ok_record(fidelity: str, **values: Any) -> dict[str, Any]:
