@@ -2,8 +2,8 @@
 
     python docs/optimisation/transfer_figures.py RESULT.json [PREFIX]
 
-Writes, with P = PREFIX (default transfer_{cycles}cycles, the evaluations' length), per seed, docs/optimisation/P_s{seed}_convergence.svg
-(best objective so far against the number of target (fluid) evaluations, one line per strategy, the 98 % level
+Writes, with P = PREFIX (default transfer_{cycles}cycles, the evaluations' length), per seed,
+docs/optimisation/P_s{seed}_convergence.svg (best objective so far against the number of target (fluid) evaluations, one line per strategy, the 98 % level
 dashed) and P_s{seed}_designs.svg (every fluid evaluation's design in the (A1, A2) plane over the feasible set
 0 <= A2 <= A1 <= 1 of testA); with more than one seed also P_seeds_convergence.svg: per strategy, the mean over the
 seeds of the best objective so far as a fraction of that seed's best (found by any strategy; with per-period
