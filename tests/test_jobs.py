@@ -99,6 +99,28 @@ def test_ctl_switches_when_alpha_falls_below_alpha_c(tmp_path):
     assert GaitFile.read(tmp_path / "ctl" / "best_gait.json").to_dict()["objective"]["value"] == best_target
 
 
+def test_a_resumed_job_takes_its_best_from_the_current_phases_evaluations(tmp_path):
+    """The best of a resumed job is its current phase's best evaluation, whatever the checkpoint says: a store written
+    by an older swimopt holds the best over all phases there (here a source-phase event made the largest)."""
+    with pytest.raises(KeyboardInterrupt):
+        run_job(spec("ctl"), tmp_path / "job", reporter=CrashAfter(333))  # 40 x 8 source evaluations, then target
+    store = Store(tmp_path)
+    stale = next(e for e in store.events("job") if e["type"] == "evaluation" and e["phase"] == "source")
+    stale = {**stale, "objective": 1e9}
+    (seq, payload), = store.db.execute("SELECT seq, payload FROM checkpoints WHERE job_id = 'job' "
+                                       "ORDER BY seq DESC LIMIT 1").fetchall()
+    store.db.execute("UPDATE checkpoints SET payload = ? WHERE job_id = 'job' AND seq = ?",
+                     (json.dumps({**json.loads(payload), "best": stale}), seq))
+    store.db.commit()
+    store.close()
+    result = run_job(None, tmp_path / "job", resume=True)
+    targets = [e["objective"] for e in Store(tmp_path).events("job")
+               if e["type"] == "evaluation" and e["phase"] == "target"]
+    assert result.best["phase"] == "target" and result.best["objective"] == max(targets)
+    assert Store(tmp_path).job("job")["best_objective"] == max(targets)
+    assert GaitFile.read(tmp_path / "job" / "best_gait.json").to_dict()["objective"]["value"] == max(targets)
+
+
 def test_chain_transfers_twice_each_time_alpha_falls_below_alpha_c(tmp_path):
     js = spec("chain", alpha_c=0.3, updates=200, middle_updates=200)
     assert [(p.task, p.start, p.stop_alpha) for p in js.phases()] == [

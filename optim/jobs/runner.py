@@ -240,7 +240,7 @@ class JobRunner:
 
     def _checkpoint(self, index: int, opt: Optimizer, complete: bool) -> None:
         payload = {"phase_index": index, "phase_complete": complete, "optimizer": opt.state_dict(),
-                   "seq": self.seq, "counts": self.counts, "best": self.best, "total_updates": self.total_updates}
+                   "seq": self.seq, "counts": self.counts, "total_updates": self.total_updates}
         self.store.save_checkpoint(self.job_id, self.seq, payload)
         n_phases = len(self.phases)
         progress = (index + (1.0 if complete else opt.iteration / self.phases[index].budget)) / n_phases
@@ -256,14 +256,25 @@ class JobRunner:
             (self.out / "history.jsonl").write_text("")
             return 0, None, False
         try:  # a checkpoint damaged inside an intact store file: one line, nothing changed
-            seq, counts, best, total = ckpt["seq"], dict(ckpt["counts"]), ckpt["best"], int(ckpt["total_updates"])
+            seq, counts, total = ckpt["seq"], dict(ckpt["counts"]), int(ckpt["total_updates"])
             index = int(ckpt["phase_index"])
             opt = self._optimizer_from_state(index, ckpt["optimizer"])
         except (KeyError, TypeError, ValueError, IndexError, AttributeError) as err:
             raise checkpoint_error(self.job_id, self.store.path, f"has an unreadable state ({type(err).__name__}: {err})") from None
-        self.seq, self.counts, self.best, self.total_updates = seq, counts, best, total
+        self.seq, self.counts, self.total_updates = seq, counts, total
         self.store.drop_events_after(self.job_id, self.seq)  # the unfinished update is redone (from the store)
         events = self.store.events(self.job_id)
+        # the best is the phase's, from its evaluations (the events are the record; a checkpoint of an older
+        # swimopt may hold the best over all phases)
+        self.best = None
+        for event in events:
+            if (event["type"] == "evaluation" and event["phase"] == self.phases[index].task
+                    and event["objective"] is not None
+                    and (self.best is None or event["objective"] > self.best["objective"])):
+                self.best = event
+        self.store.update_job(self.job_id, best_objective=self._best_value())
+        if self.best is not None:
+            self._best_gait_file(self.best).write(self.out / "best_gait.json")
         (self.out / "history.jsonl").write_text("".join(json.dumps(e) + "\n" for e in events))
         self._kept_frames = {Path(e["best_frames"]).name for e in events if e["type"] == "update" and e.get("best_frames")}
         if ckpt["phase_complete"]:
