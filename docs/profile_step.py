@@ -1,6 +1,6 @@
 """Where a coupled step's time goes: per-kernel wall time of `n` coarse steps of ref3's sample gait on a grid preset.
 
-    python docs/profile_step.py [GRID] [N]          # default: default 50
+    python docs/profile_step.py [GRID] [N] [THREADS]   # default: default 50, all cores
 
 Every Taichi kernel call is followed by a sync and timed (so the sum is a little above a plain run's time); the
 table lists calls and milliseconds per coarse step, heaviest first. A developer's tool for docs/benchmarks.md.
@@ -13,10 +13,10 @@ import time
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 
-def main(grid_name: str = "default", n: int = 50) -> None:
+def main(grid_name: str = "default", n: int = 50, threads: int | None = None) -> None:
     from swimopt.solver.lbm.runtime import init_taichi
 
-    init_taichi()
+    init_taichi(threads)
     import taichi as ti
     from taichi.lang import kernel_impl
 
@@ -52,7 +52,10 @@ def main(grid_name: str = "default", n: int = 50) -> None:
     print(f"{grid_name}: {total:.2f} ms per coarse step ({n} steps, a sync after every kernel)")
     for name, (count, seconds) in sorted(stats.items(), key=lambda kv: -kv[1][1]):
         print(f"  {name:45s} {count / n:5.1f} calls {seconds / n * 1e3:7.2f} ms")
+    rest = total - sum(seconds for _, seconds in stats.values()) / n * 1e3
+    print(f"  {'outside kernels (Python, dynamics)':45s} {'':11s} {rest:7.2f} ms")
 
 
 if __name__ == "__main__":
-    main(sys.argv[1] if len(sys.argv) > 1 else "default", int(sys.argv[2]) if len(sys.argv) > 2 else 50)
+    main(sys.argv[1] if len(sys.argv) > 1 else "default", int(sys.argv[2]) if len(sys.argv) > 2 else 50,
+         int(sys.argv[3]) if len(sys.argv) > 3 else None)

@@ -3,16 +3,20 @@ from rest, so the early stop (`swimopt.solver.periodic.PeriodicStop`, the rule t
 them without running anything.
 
     python docs/optimisation/periodic_stop.py TRANSFER.json [RECORD.json ...] [--json]
+    python docs/optimisation/periodic_stop.py --store WORKSPACE/swimopt.db --fidelity coarse --objective efficiency
 
 TRANSFER.json: the output of `swimopt bench transfer ... --json` (per-cycle objectives of every fluid evaluation);
-RECORD.json: `swimopt evaluate ... --json` records (per_cycle), compared as one more set. For every setting
+RECORD.json: `swimopt evaluate ... --json` records (per_cycle), compared as one more set; `--store`: every
+full-length evaluation of one fluid fidelity in a workspace's store (e.g. a study's search, read only). For every setting
 (TOL, K = periods, MIN = min_cycles) and every set of distinct designs it reports the periods run (mean, and the
 saving against the full runs), Spearman's rank correlation of the stopped objective with the full-length one, the
 design best after the early stop (its full-length objective against the best one, and its rank there) and the
 full-length rank of the five best designs after the early stop.
 """
+import argparse
 import json
 import pathlib
+import sqlite3
 import sys
 
 import numpy as np
@@ -50,6 +54,25 @@ def record_set(paths):
     return distinct
 
 
+def store_set(db_path, fidelity, objective):
+    """{design: per-period objectives} of the store's full-length (not early-stopped) `ok` evaluations on `fidelity`;
+    the design is the gait's amplitudes and phases. The store is opened read only."""
+    con = sqlite3.connect(f"file:{pathlib.Path(db_path).resolve()}?mode=ro", uri=True)
+    try:
+        rows = con.execute("SELECT gait, metrics FROM results WHERE fidelity = ? AND status = 'ok'", (fidelity,))
+        distinct = {}
+        for gait_json, metrics_json in rows:
+            metrics, gait = json.loads(metrics_json), json.loads(gait_json)
+            if metrics.get("until_periodic") is not None:
+                continue
+            cycles = ObjectiveConfig(objective).per_cycle(metrics)
+            if cycles is not None and cycles[-1] is not None:
+                distinct[tuple(gait["amplitudes"]) + tuple(gait["phases"])] = cycles
+    finally:
+        con.close()
+    return distinct
+
+
 def replay(distinct, rule):
     designs = list(distinct)
     full = np.array([distinct[d][-1] for d in designs], float)
@@ -68,11 +91,21 @@ def replay(distinct, rule):
 
 
 def main(argv):
-    as_json = "--json" in argv
-    paths = [a for a in argv if a != "--json"]
-    sets = transfer_sets(paths[0])
-    if len(paths) > 1:
-        sets["fresh records"] = record_set(paths[1:])
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("paths", nargs="*", help="TRANSFER.json, then RECORD.json files")
+    parser.add_argument("--store", help="a workspace's swimopt.db: its evaluations on --fidelity as one set")
+    parser.add_argument("--fidelity", default="default", help="the fluid fidelity taken from --store")
+    parser.add_argument("--objective", default="efficiency", choices=("efficiency", "speed"))
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    as_json = args.json
+    sets = transfer_sets(args.paths[0]) if args.paths else {}
+    if len(args.paths) > 1:
+        sets["fresh records"] = record_set(args.paths[1:])
+    if args.store:
+        sets[f"store, {args.fidelity}"] = store_set(args.store, args.fidelity, args.objective)
+    if not sets:
+        parser.error("give TRANSFER.json or --store")
     out = {name: [replay(distinct, rule) for rule in SETTINGS] for name, distinct in sets.items()}
     if as_json:
         print(json.dumps(out, indent=1))
