@@ -146,12 +146,14 @@ class SwimmerRun:
         """Markers at the links of state (q, v); IBM force of the coming fluid step."""
         t0 = time.perf_counter()
         self.states = self._link_states(q, v)
-        self.ibm.origin = self.grid.level_origin(self.grid.n_levels - 1)
+        self.ibm.rebase(self.grid.level_origin(self.grid.n_levels - 1))
         self._ibm_force = self.ibm.apply(self.states)
         self._timers["ibm"] += time.perf_counter() - t0
 
     def _internal(self) -> tuple[np.ndarray, np.ndarray]:
-        """Momentum (n, 2) and angular momentum about the world origin (n,) of the fluid inside each link."""
+        """Momentum (n, 2) and angular momentum about the world origin (n,) of the fluid inside each link. The
+        window may have moved since the links were placed: the integral follows it (`ImmersedBoundary.rebase`)."""
+        self.ibm.rebase(self.grid.level_origin(self.grid.n_levels - 1))
         return enclosed_about_origin(self.ibm.enclosed_momentum(), self.states[:, :2])
 
     def before_finest(self, grid) -> None:

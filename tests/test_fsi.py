@@ -202,3 +202,30 @@ def test_window_shifts_do_not_disturb_the_carried_body():
     assert traces[None][0] == 0 and traces[0.02][0] >= 1
     np.testing.assert_allclose(traces[0.02][1], traces[None][1], rtol=0.02, atol=1e-5)
     np.testing.assert_allclose(traces[0.02][2], traces[None][2], atol=2e-3)
+
+
+def test_a_window_shift_leaves_the_hydrodynamic_wrench_unchanged():
+    """A window shift copies the fluid by whole cells: the swimming links feel the same wrench at every step as
+    without it (the cells that enter at the far edge are all that differs). The fluid inside each link, whose
+    change of momentum is part of the wrench, must be measured where the links are after the shift, not at their
+    lattice position of before it (which put a one-step kick of about a third of the torque into the hinges)."""
+    from swimopt.solver.fsi import SwimmerRun
+
+    wrenches = {}
+    for shift in (False, True):
+        grid = small_grid()
+        run = SwimmerRun(BodyConfig(), GaitConfig((0.8, 0.6), (0.0, -math.pi / 2)), grid)
+        trace = []
+
+        def hook(g, run=run, trace=trace):
+            run.before_finest(g)
+            trace.append(np.concatenate([run._wrench.ravel(), run.tau]))
+
+        for step in range(30):
+            grid.step(1, before_finest=hook)
+            if shift and step in (10, 20):
+                grid.shift(1, 0)
+        assert grid.window.shifts == (2 if shift else 0)
+        wrenches[shift] = np.array(trace)
+    scale = np.abs(wrenches[False]).max(0)
+    assert (np.abs(wrenches[True] - wrenches[False]) / scale).max() < 1e-3

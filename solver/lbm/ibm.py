@@ -287,6 +287,24 @@ class ImmersedBoundary:
         out[:, 5] = s[:, 5] * u.dt
         return out
 
+    def rebase(self, origin) -> None:
+        """The lattice moved under the bodies (a window shift by whole cells): re-express the placed bodies and
+        markers in lattice units from the new `origin`, so that what is measured before the next placement (the
+        enclosed fluid) is measured where the bodies are."""
+        origin = (float(origin[0]), float(origin[1]))
+        shift = [(new - old) / self.units.dx for new, old in zip(origin, self.origin)]
+        cells = [round(v) for v in shift]
+        if any(abs(v - c) > 1e-6 for v, c in zip(shift, cells)):
+            raise ConfigError("ibm.origin", origin, f"must move by whole cells from {self.origin}")
+        self.origin = origin
+        if not self._placed or not any(cells):
+            return
+        state = self._state.to_numpy()
+        state[:, 0] -= cells[0]
+        state[:, 1] -= cells[1]
+        self._state.from_numpy(state)
+        self._x.from_numpy(self._x.to_numpy() - np.array(cells, dtype=np.float32))
+
     def set_states(self, states) -> None:
         """Body states (n, 6) in case units for the step about to be computed; places the markers."""
         self.set_states_lu(self.states_to_lu(states))
