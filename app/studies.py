@@ -4,6 +4,7 @@
     swimopt studies run ref3-efficiency [--workers 2]  start the study's search, or resume it where it stopped
     swimopt studies verify ref3-efficiency             its optimum at the verification grid, periodic, local optimum
     swimopt studies ship ref3-efficiency               write the verified optimum as assets/studies/<name>.json
+    swimopt studies results [NAME] [--json]            the optima so far on each grid, and var3 / eq5 against ref3
 """
 from __future__ import annotations
 
@@ -15,7 +16,8 @@ from typing import Any
 from swimopt.app.progress import ProgressReporter
 from swimopt.optim.gaitfile import GaitFile
 from swimopt.optim.jobs import JobManager, run_job
-from swimopt.optim.paper_studies import STUDIES, PaperStudy, get_study, search_progress, ship, study_names
+from swimopt.optim.paper_studies import (STUDIES, PaperStudy, compare, get_study, results_table, search_progress, ship,
+                                         study_names)
 from swimopt.optim.verify import verify_job
 from swimopt.optim.store import DB_NAME, Store
 from swimopt.solver.errors import ConfigError, check_int
@@ -25,10 +27,12 @@ DEFAULT_WORKSPACE = "studies"
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("studies", help="the paper's six studies: shipped optima, and their searches (list, run)")
-    p.add_argument("action", nargs="?", default="list", choices=["list", "run", "verify", "ship"],
+    p.add_argument("action", nargs="?", default="list", choices=["list", "run", "verify", "ship", "results"],
                    help="list (default): the six studies; run NAME: start or resume one study's search; verify NAME: "
-                        "check its optimum (finer grid, periodic, local optimum); ship NAME: write the verified optimum")
-    p.add_argument("name", nargs="?", help=f"run, verify, ship: the study ({', '.join(study_names())})")
+                        "check its optimum (finer grid, periodic, local optimum); ship NAME: write the verified "
+                        "optimum; results [NAME]: the optima found so far on each grid and the comparisons of the "
+                        "parametric study (var3 and eq5 against ref3)")
+    p.add_argument("name", nargs="?", help=f"run, verify, ship, results: the study ({', '.join(study_names())})")
     p.add_argument("--workspace", default=DEFAULT_WORKSPACE,
                    help=f"workspace of the studies' searches (default {DEFAULT_WORKSPACE})")
     p.add_argument("--workers", type=int, help="run, verify: parallel fluid evaluations (default: the number of cores; "
@@ -37,7 +41,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="verify: the step of each free parameter, as a fraction of its range (default 0.05)")
     p.add_argument("--to", help="ship: the folder to write <name>.json to (default: the installed assets/studies)")
     p.add_argument("--background", action="store_true", help="run: run the search in a background process")
-    p.add_argument("--json", action="store_true", help="list: print the studies as JSON")
+    p.add_argument("--json", action="store_true", help="list, results: print JSON")
     p.set_defaults(handler=cmd_studies)
 
 
@@ -50,6 +54,8 @@ def cmd_studies(args: argparse.Namespace) -> int:
         path = ship(_named(args), args.workspace, args.to)
         print(f"shipped {path}")
         return 0
+    if args.action == "results":
+        return _results(args)
     if args.name is not None:
         raise ConfigError("name", args.name, "is only for `swimopt studies run NAME`")
     rows = study_rows(Path(args.workspace))
@@ -155,6 +161,62 @@ def _run(args: argparse.Namespace) -> int:
     print(f"{result.status}: {', '.join(f'{n} {f}' for f, n in result.evaluations.items())} evaluations; "
           f"swimopt studies --workspace {workspace} shows the best on each fidelity")
     return 0 if result.status == "finished" else 1
+
+
+# the comparisons of the parametric study: (study preset, reference preset)
+COMPARISONS = (("var3", "ref3"), ("eq5", "ref3"))
+RESULT_HEADER = ("| study | design | grid | free parameters | U_t | W_tot | W+ | W- | abs(W-) / W+ | F_eta | F_U |\n"
+                 "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+
+
+def study_results(workspace: Path, names: list[str]) -> dict[str, Any]:
+    """Per study its results table (`optim.paper_studies.results_table`), and the comparisons var3 / eq5 against
+    ref3 for each objective on every grid both searches reached."""
+    tables: dict[str, list[dict]] = {n: [] for n in names}
+    if (workspace / DB_NAME).exists():
+        store = Store(workspace, readonly=True)
+        try:
+            tables = {n: results_table(store, get_study(n), workspace) for n in names}
+        finally:
+            store.close()
+    comparisons = []
+    for objective in ("efficiency", "speed"):
+        for preset, reference in COMPARISONS:
+            a, b = tables.get(f"{preset}-{objective}", []), tables.get(f"{reference}-{objective}", [])
+            for row in a:
+                ref = next((r for r in b if (r["stage"], r["fidelity"]) == (row["stage"], row["fidelity"])), None)
+                if ref is not None:
+                    comparisons.append({"study": f"{preset}-{objective}", "reference": f"{reference}-{objective}",
+                                        "stage": row["stage"], "fidelity": row["fidelity"],
+                                        "change_percent": compare(row, ref)})
+    return {"workspace": str(workspace), "tables": tables, "comparisons": comparisons}
+
+
+def _results(args: argparse.Namespace) -> int:
+    names = [_named(args).name] if args.name is not None else study_names()
+    out = study_results(Path(args.workspace), names)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"Energies in 1/2 rho U_ref^2 (2a)^2 per unit depth, speeds in U_ref; workspace {args.workspace}\n")
+    print(RESULT_HEADER)
+    for name, rows in out["tables"].items():
+        if not rows:
+            print(f"| {name} | no search in this workspace yet | | | | | | | | | |")
+        for r in rows:
+            params = ", ".join(f"{k} = {v:.3f}" for k, v in r["params"].items())
+            returned = "-" if r["returned"] is None else f"{r['returned']:.3f}"
+            print(f"| {name} | {r['source']} | {r['fidelity']} | {params} | {r['speed']:.4f} | {r['work']:.4g} | "
+                  f"{r['positive_work']:.4g} | {r['negative_work']:.4g} | {returned} | {r['efficiency']:.5g} | "
+                  f"{r['speed_score']:.4f} |")
+    print("\nThe parametric study: change of each optimum against ref3's on the same grid")
+    if not out["comparisons"]:
+        print("(none yet: a comparison needs both studies' searches to have reached the same grid)")
+    for c in out["comparisons"]:
+        ch = c["change_percent"]
+        print(f"  {c['study']} against {c['reference']}, {c['stage']} on {c['fidelity']}: "
+              f"F_eta {ch['efficiency']:+.1f} %, U_t {ch['speed']:+.1f} %, W_tot {ch['work']:+.1f} %")
+    return 0
 
 
 def _has_job(workspace: Path, job_id: str) -> bool:

@@ -84,18 +84,64 @@ def search_progress(store: Store, study: PaperStudy) -> dict[str, Any] | None:
     row = store.job(study.name)
     if row is None:
         return None
-    best: dict[str, dict[str, Any]] = {}
-    updates = 0
-    for event in store.events(study.name):
-        if event.get("type") == "update":
-            updates += 1
-        if event.get("type") != "evaluation" or event.get("objective") is None:
-            continue
-        fidelity = event["fidelity"]
-        if fidelity not in best or event["objective"] > best[fidelity]["objective"]:
-            best[fidelity] = {"objective": event["objective"], "params": event["params"], "evaluation": event["id"]}
-    return {"status": row["status"], "phase": row["phase"], "updates": updates, "evaluations": row["evaluations"],
-            "best": best, "error": row["error"]}
+    events = store.events(study.name)
+    best = {f: {"objective": e["objective"], "params": e["params"], "evaluation": e["id"]}
+            for f, e in best_per_fidelity(events).items()}
+    return {"status": row["status"], "phase": row["phase"], "updates": sum(e["type"] == "update" for e in events),
+            "evaluations": row["evaluations"], "best": best, "error": row["error"]}
+
+
+def best_per_fidelity(events: list[dict]) -> dict[str, dict]:
+    """The best evaluation event of each fidelity, in the order the search reached them (the first of equals)."""
+    best: dict[str, dict] = {}
+    for event in events:
+        if event.get("type") == "evaluation" and event.get("objective") is not None:
+            f = event["fidelity"]
+            if f not in best or event["objective"] > best[f]["objective"]:
+                best[f] = event
+    return best
+
+
+# the metrics of a study's results table, in the record's names (U_t in U_ref, work in 1/2 rho U_ref^2 (2a)^2)
+RESULT_METRICS = ("speed", "work", "positive_work", "negative_work", "efficiency", "speed_score")
+
+
+def result_row(stage: str, source: str, fidelity: str, params: dict[str, float],
+               metrics: dict[str, Any]) -> dict[str, Any]:
+    """One row of a results table: the stage (`search`: the best of the search on a grid; `verified`: the target
+    grid's best re-evaluated on the verification grid), where the design comes from, the grid of its metrics, the
+    free parameters, U_t, W_tot, the positive and negative work of P_tot, F_eta, F_U, and `returned`: the share of
+    the positive work that the fluid gives back, |W-| / W+ (0 when P_tot is never negative; 1 for the surrogate's
+    perfect fluid)."""
+    row = {"stage": stage, "source": source, "fidelity": fidelity, "params": dict(params),
+           **{k: float(metrics[k]) for k in RESULT_METRICS}}
+    row["returned"] = -row["negative_work"] / row["positive_work"] if row["positive_work"] > 0 else None
+    return row
+
+
+def results_table(store: Store, study: PaperStudy, workspace: str | Path) -> list[dict[str, Any]]:
+    """The study's optimum as far as its search got: the best design on each fidelity of the search (the surrogate's
+    beside the fluid's), then, once `swimopt studies verify` ran, the target grid's best re-evaluated on the
+    verification grid. Empty when the study has no search in the workspace."""
+    if store.job(study.name) is None:
+        return []
+    rows = [result_row("search", f"best of the search on {fidelity} (evaluation {event['id']})", fidelity,
+                       event["params"], event["metrics"])
+            for fidelity, event in best_per_fidelity(store.events(study.name)).items()]
+    check = read_verification(Path(workspace) / study.name)
+    if check is not None and check["verify"]["status"] == STATUS_OK:
+        rows.append(result_row("verified", f"the {check['search']['grid']} optimum re-evaluated",
+                               check["verify"]["grid"], check["params"], check["verify"]["metrics"]))
+    return rows
+
+
+def compare(row: dict[str, Any], reference: dict[str, Any]) -> dict[str, float]:
+    """Percentage changes of F_eta, U_t and W_tot from `reference` to `row` (e.g. var3's optimum against ref3's,
+    on the same grid)."""
+    if row["fidelity"] != reference["fidelity"]:
+        raise ConfigError("fidelity", row["fidelity"], f"must be the reference's ({reference['fidelity']}): "
+                          "metrics of two grids do not compare")
+    return {k: 100.0 * (row[k] / reference[k] - 1.0) for k in ("efficiency", "speed", "work")}
 
 
 def ship(study: PaperStudy, workspace: str | Path, to_dir: str | Path | None = None) -> Path:

@@ -208,7 +208,7 @@ def test_any_studies_command(tmp_path, capsys, monkeypatch, data):
     """`swimopt studies` with any action, study name and options lists, or is refused in one line naming the field;
     a valid `run` would start a fluid search and is not drawn."""
     monkeypatch.chdir(tmp_path)
-    action = data.draw(st.sampled_from(["list", "run", "verify", "ship", "", "nope"]))
+    action = data.draw(st.sampled_from(["list", "run", "verify", "ship", "results", "", "nope"]))
     name = data.draw(st.sampled_from([None, "ref3-efficiency", "eq5-speed", "", "nope", "x" * 5000]))
     argv = ["studies", action] + ([] if name is None else [name])
     for option, values in data.draw(st.lists(studies_options, max_size=3)):
@@ -227,4 +227,6 @@ def test_any_studies_command(tmp_path, capsys, monkeypatch, data):
         lines = captured.err.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("swimopt: error: ") and " = " in lines[0], captured.err
         return
-    assert code == 0 and action == "list" and name is None, (argv, captured)
+    listed = ((action == "list" and name is None)
+              or (action == "results" and name in (None, "ref3-efficiency", "eq5-speed")))
+    assert code == 0 and listed, (argv, captured)

@@ -128,6 +128,40 @@ def test_every_shipped_study_file_is_a_valid_gait_that_replays_on_the_surrogate(
     assert json.loads(capsys.readouterr().out)["status"] == "ok"
 
 
+def test_studies_results_tabulates_each_optimum_and_compares_the_presets(tmp_path, capsys):
+    """`swimopt studies results`: each search's best on every grid with its works, and var3 against ref3 in per
+    cent on a grid both reached. On the surrogate (a perfect fluid) the hinges' work over a period is reversible:
+    all the positive work comes back (|W-| / W+ = 1)."""
+    for preset in ("ref3", "var3"):
+        spec = JobSpec(study=load_preset(preset).with_objective("efficiency"), strategy="source", updates=3)
+        run_job(spec, tmp_path / f"{preset}-efficiency")
+    assert main(["studies", "results", "--workspace", str(tmp_path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    rows = {}
+    for preset in ("ref3", "var3"):
+        evaluations = [e for e in read_history(tmp_path / f"{preset}-efficiency") if e["type"] == "evaluation"]
+        best = max(evaluations, key=lambda e: e["objective"])
+        (row,) = out["tables"][f"{preset}-efficiency"]
+        assert (row["stage"], row["fidelity"], row["params"]) == ("search", "surrogate", best["params"])
+        for key in ("speed", "work", "positive_work", "negative_work", "efficiency", "speed_score"):
+            assert row[key] == best["metrics"][key]
+        assert row["returned"] == pytest.approx(1.0, abs=1e-9)
+        rows[preset] = row
+    assert out["tables"]["eq5-efficiency"] == [] and out["tables"]["ref3-speed"] == []
+    (comparison,) = out["comparisons"]
+    assert (comparison["study"], comparison["reference"], comparison["fidelity"]) == (
+        "var3-efficiency", "ref3-efficiency", "surrogate")
+    for key in ("efficiency", "speed", "work"):
+        assert comparison["change_percent"][key] == pytest.approx(100 * (rows["var3"][key] / rows["ref3"][key] - 1))
+    assert main(["studies", "results", "--workspace", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert "| ref3-efficiency | best of the search on surrogate" in text and "| eq5-speed | no search" in text
+    assert "var3-efficiency against ref3-efficiency, search on surrogate: F_eta" in text
+    from swimopt.optim.paper_studies import compare
+    with pytest.raises(ConfigError, match="fidelity"):
+        compare({**rows["var3"], "fidelity": "coarse"}, rows["ref3"])
+
+
 def test_verify_then_ship_an_optimum(tmp_path):
     """The verification end to end on a real fluid run: a surrogate search's best design re-evaluated on `coarse`
     (2 periods), its neighbours on the search grid, all through the store; shipping refuses an optimum that is not
@@ -162,6 +196,18 @@ def test_verify_then_ship_an_optimum(tmp_path):
     assert not any(feasible.contains(np.array(n["design"])) for n in check["local"]["skipped"])
     improving = [n["parameter"] for n in check["local"]["neighbours"] if n["objective"] > best["objective"]]
     assert check["local"]["local_optimum"] == (not improving) and check["local"]["improving"] == improving
+    # the results table: the search's best on the surrogate, and the same design re-evaluated in the fluid
+    from swimopt.optim.paper_studies import results_table
+    store = Store(tmp_path / "ws", readonly=True)
+    search_row, verified_row = results_table(store, plan, tmp_path / "ws")
+    store.close()
+    assert (search_row["stage"], search_row["fidelity"]) == ("search", "surrogate")
+    assert search_row["efficiency"] == best["objective"] and search_row["params"] == best["params"]
+    assert (verified_row["stage"], verified_row["fidelity"]) == ("verified", "coarse")
+    assert verified_row["params"] == best["params"] and verified_row["efficiency"] == fine["metrics"]["efficiency"]
+    # in the viscous fluid the hinges' net work is the positive work less what the fluid gives back
+    assert verified_row["work"] == pytest.approx(verified_row["positive_work"] + verified_row["negative_work"])
+    assert 0.0 <= verified_row["returned"] < 1.0
     n_results = Store(tmp_path / "ws").count_results()
     assert verify_job(job_dir, grid="coarse", workers=1) == check  # a repeated verification is served by the store
     assert Store(tmp_path / "ws").count_results() == n_results

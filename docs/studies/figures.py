@@ -4,8 +4,10 @@
 
 For every study with a search in the workspace: `<name>-convergence.png`, one panel per fidelity of its search
 (surrogate, coarse, default): the objective of every evaluation against the fluid (or surrogate) evaluation count,
-each update's mean and the best so far; failed evaluations are marked apart at the bottom of the panel. Prints the
-rows of the progress table (evaluations per fidelity, best so far on each).
+each update's mean and the best so far; failed evaluations are marked apart at the bottom of the panel; and
+`<name>-joint-power.png`, the power of each hinge and P_tot over the last period of the best design on each fluid grid
+(from the evaluation's record, in 1/2 rho U_ref^2 (2a)^2 per period T: the area under P_tot is W_tot). Prints the rows
+of the progress table (evaluations per fidelity, best so far on each).
 """
 from __future__ import annotations
 
@@ -19,8 +21,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from swimopt.optim.paper_studies import STUDIES, search_progress  # noqa: E402
+from swimopt.optim.paper_studies import STUDIES, best_per_fidelity, search_progress  # noqa: E402
 from swimopt.optim.store import DB_NAME, Store  # noqa: E402
+from swimopt.optim.study import load_preset  # noqa: E402
 
 OBJECTIVE_LABEL = {"efficiency": "F_eta = E_k / W_tot", "speed": "F_U (W_target = 24)"}
 
@@ -58,6 +61,38 @@ def convergence_figure(name: str, objective: str, events: list[dict], path: Path
     return path
 
 
+def joint_power_figure(study, events: list[dict], path: Path) -> Path | None:
+    """Hinge powers tau_i dq_i/dt and P_tot over the last period of the best design on each fluid grid."""
+    best = {f: e for f, e in best_per_fidelity(events).items() if f != "surrogate" and e["metrics"].get("joint_power")}
+    if not best:
+        return None
+    config = load_preset(study.preset).with_objective(study.objective)
+    fig, axes = plt.subplots(1, len(best), figsize=(4.6 * len(best), 3.4), constrained_layout=True, squeeze=False,
+                             sharey=True)
+    for ax, (fidelity, event) in zip(axes[0], best.items()):
+        _, gait = config.configs(event["design"])
+        m = event["metrics"]
+        t = np.asarray(m["times"], float)
+        phase = (t - t[0]) / gait.period
+        scale = gait.period / config.case.energy_unit  # power in 1/2 rho U_ref^2 (2a)^2 per period
+        power = np.asarray(m["joint_power"], float) * scale
+        for i in range(power.shape[1]):
+            ax.plot(phase, power[:, i], linewidth=1.2, label=f"hinge {i + 1}")
+        ax.plot(phase, power.sum(1), color="k", linewidth=1.8, label="P_tot")
+        ax.axhline(0.0, color="0.6", linewidth=0.8)
+        params = ", ".join(f"{k} = {v:.3f}" for k, v in event["params"].items())
+        ax.set(title=f"{fidelity}: evaluation {event['id']}\n{params}", xlabel="t / T over the last period",
+               ylabel="power (1/2 rho U_ref^2 (2a)^2 per T)")
+        ax.text(0.02, 0.03, f"W_tot = {m['work']:.3g}, W+ = {m['positive_work']:.3g}, W- = {m['negative_work']:.3g}",
+                transform=ax.transAxes, fontsize=8)
+        ax.grid(True, color="0.9")
+        ax.legend(fontsize=8, frameon=False, loc="upper right")
+    fig.suptitle(f"{study.name}: joint power of the best design so far")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--workspace", default="studies")
@@ -73,15 +108,18 @@ def main() -> None:
             progress = search_progress(store, study)
             if progress is None:
                 continue
-            figure = convergence_figure(study.name, study.objective, store.events(study.name),
+            events = store.events(study.name)
+            figure = convergence_figure(study.name, study.objective, events,
                                         Path(args.out) / f"{study.name}-convergence.png")
+            power = joint_power_figure(study, events, Path(args.out) / f"{study.name}-joint-power.png")
             counts = " / ".join(str(progress["evaluations"].get(f, 0)) for f in ("surrogate", study.middle_grid,
                                                                                   study.target_grid, study.verify_grid))
             best = "; ".join(f"{f} {b['objective']:.4g} at " + ", ".join(f"{k} = {v:.3f}" for k, v in b["params"].items())
                              for f, b in progress["best"].items())
             print(f"| {day} | `{study.name}` ({progress['status']}, phase {progress['phase']}) | {counts} | {best} |")
-            if figure:
-                print(f"  figure: {figure}")
+            for path in (figure, power):
+                if path:
+                    print(f"  figure: {path}")
     finally:
         store.close()
 
