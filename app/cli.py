@@ -509,7 +509,11 @@ def cmd_kill(args: argparse.Namespace) -> int:
         print(f"job {args.job} is not running ({info.status})")
         return 1
     manager.cancel(args.job)
-    print(f"asked job {args.job} to stop; resume it with: swimopt optimize --out {info.out_dir} --resume")
+    if args.job in study_names():  # a paper study's search: resumed by name
+        again = f"swimopt studies run {args.job} --workspace {args.workspace}"
+    else:
+        again = f"swimopt optimize --out {info.out_dir} --resume"
+    print(f"asked job {args.job} to stop; resume it with: {again}")
     return 0
 
 

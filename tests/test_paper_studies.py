@@ -92,6 +92,22 @@ def test_studies_run_in_the_background_is_a_job_of_the_workspace(tmp_path, monke
         ["source", "middle", "target"]
 
 
+def test_killing_a_studys_search_says_how_to_resume_it(tmp_path, capsys):
+    """`swimopt kill NAME` on a study's search names the command that resumes it: `swimopt studies run NAME`."""
+    from support import wait_until
+
+    from swimopt.optim.jobs import JobManager
+
+    manager = JobManager(tmp_path)
+    spec = JobSpec(study=load_preset("eq5").with_objective("efficiency"), strategy="source", updates=400,
+                   population=64)
+    manager.start(spec, "ref3-efficiency")
+    assert wait_until(lambda: len(manager.history("ref3-efficiency")) > 5, 60)
+    assert main(["kill", "ref3-efficiency", "--workspace", str(tmp_path)]) == 0
+    assert f"resume it with: swimopt studies run ref3-efficiency --workspace {tmp_path}" in capsys.readouterr().out
+    assert manager.wait("ref3-efficiency", 30).status == "cancelled"
+
+
 def test_a_shipped_study_replays_on_the_surrogate(tmp_path):
     """The shipping path end to end: a study's exported optimum in assets/studies/<name>.json is listed by
     `swimopt studies` and replayed by `swimopt evaluate --study`, which gives the metrics the file carries."""
