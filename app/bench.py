@@ -283,3 +283,52 @@ def bench_job(preset: str = "testA", population: int = 8, updates: int = 200, se
     return {"preset": preset, "population": population, "updates": result.updates, "evaluations": n,
             "status": result.status, "wall_s": wall, "evaluations_per_s": n / wall, "seconds": result.seconds,
             "warmup_s": warmup_s, "target_s": 10.0}
+
+
+def bench_explorer(seconds: float = 30.0, settle_s: float = 15.0) -> dict:
+    """What the explorer costs while nothing moves: its page open in headless Chromium (WebGL in software, as on a
+    machine without a GPU), the animation paused, no job running. Once the page shows its panel, and `settle_s`
+    later, the CPU seconds per wall second over `seconds` of the browser's processes and of the server (this
+    process)."""
+    import socket
+    import tempfile
+
+    import psutil
+
+    from swimopt.app.browser import chromium
+    from swimopt.app.ui import ExplorerApp
+
+    def cpu(processes) -> float:
+        total = 0.0
+        for proc in processes:
+            try:
+                t = proc.cpu_times()
+                total += t.user + t.system
+            except psutil.Error:  # a renderer that ended meanwhile
+                pass
+        return total
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with tempfile.TemporaryDirectory(prefix="swimopt-bench-explorer-") as workspace, \
+            ExplorerApp(port=port, workspace=workspace, animate=False) as app:
+        driver = chromium()
+        panel = lambda: "Start from" in (driver.execute_script("return document.body.innerText") or "")  # noqa: E731
+        try:
+            driver.get(app.url)
+            deadline = time.perf_counter() + 120.0
+            while not panel() and time.perf_counter() < deadline:
+                time.sleep(0.25)
+            time.sleep(settle_s)
+            browser = psutil.Process(driver.service.process.pid)
+            server = psutil.Process()
+            procs = [browser, *browser.children(recursive=True)]
+            b0, s0, t0 = cpu(procs), cpu([server]), time.perf_counter()
+            time.sleep(seconds)
+            b1, s1, t1 = cpu(procs), cpu([server]), time.perf_counter()
+            loaded = panel()
+        finally:
+            driver.quit()
+    return {"seconds": t1 - t0, "browser_cores": (b1 - b0) / (t1 - t0), "server_cores": (s1 - s0) / (t1 - t0),
+            "page_loaded": loaded, "webgl": "software (headless Chromium, SwiftShader)"}

@@ -200,7 +200,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_serve_command(sub)
 
     p = sub.add_parser("bench", help="measure throughput on this machine")
-    p.add_argument("target", choices=["surrogate", "lbm", "evaluate", "transfer", "job"], help="what to measure")
+    p.add_argument("target", choices=["surrogate", "lbm", "evaluate", "transfer", "job", "explorer"],
+                   help="what to measure (explorer: the CPU the UI's page costs while nothing moves)")
     p.add_argument("--preset", default="testA", help="study preset (transfer, job)")
     p.add_argument("--target-grid", default="coarse", help="fluid grid of the target task (transfer)")
     p.add_argument("--seeds", type=int, default=3, help="seeds (transfer)")
@@ -220,6 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=200, help="time steps (lbm)")
     p.add_argument("--threads", type=int, help="CPU threads (lbm; default all cores)")
     p.add_argument("--repeat", type=int, default=5, help="repetitions; the best is reported")
+    p.add_argument("--seconds", type=float, default=30.0, help="measuring time (explorer; default 30)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(handler=cmd_bench)
     return parser
@@ -753,6 +755,17 @@ def cmd_bench(args: argparse.Namespace) -> int:
                   f"evaluations/s; {parts}; target {result['target_s']:g} s; before it, the process's one-time "
                   f"start-up of the optimiser's libraries: {result['warmup_s']:.1f} s) [{result['status']}]")
         return 0
+    if args.target == "explorer":
+        from swimopt.app.bench import bench_explorer
+
+        result = bench_explorer(check_number("--seconds", args.seconds, lo=1.0, hi=3600.0))
+        if args.json:
+            print(json.dumps(result))
+        else:
+            print(f"explorer idle (page open, animation paused, WebGL in software): browser "
+                  f"{result['browser_cores']:.1%} of a core, server {result['server_cores']:.1%}, "
+                  f"over {result['seconds']:.0f} s")
+        return 0 if result["page_loaded"] else 1
     if args.target == "evaluate":
         grids = [g.strip() for g in args.grid.split(",") if g.strip()]
         result = {"cycles": args.cycles or 30, "runs": [bench_evaluate(g, args.cycles or 30, args.threads) for g in grids]}

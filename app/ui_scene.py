@@ -28,11 +28,28 @@ FLOW_Z = -0.01             # the flow image lies just under the swimmer
 LOOK_X = 1.0
 
 
+GRID_HALF_WIDTH = 10.0     # the grid under the swimmer: lines every GRID_CELL (2a), darker every 2 GRID_CELL
+GRID_CELL = 0.5
+
+
+def grid_lines(half_width: float, step: float, offset: float = 0.0) -> np.ndarray:
+    """(n, 2, 3) segments of the lines x, y = -half_width + offset + k step inside [-half_width, half_width]^2, z = 0.
+    Line segments rather than Viser's grid, whose shader runs for every pixel of the view at every redraw (a tenth of
+    a core at 1 frame per second when the browser renders WebGL in software)."""
+    ticks = np.arange(-half_width + offset, half_width + 1e-9, step)
+    lo, hi = np.full_like(ticks, -half_width), np.full_like(ticks, half_width)
+    zero = np.zeros_like(ticks)
+    vertical = np.stack([np.stack([ticks, lo, zero], 1), np.stack([ticks, hi, zero], 1)], 1)
+    horizontal = np.stack([np.stack([lo, ticks, zero], 1), np.stack([hi, ticks, zero], 1)], 1)
+    return np.concatenate([vertical, horizontal])
+
+
 class SwimmerScene:
     def __init__(self, server: viser.ViserServer):
         self.server = server
         scene = server.scene
         scene.set_up_direction("+y")
+        scene.configure_default_lights(enabled=True, cast_shadow=False)  # a flat scene: shadow maps only cost
         distance = 0.5 * VIEW_HEIGHT / math.tan(0.5 * CAMERA_FOV)
         camera = server.initial_camera
         camera.fov = CAMERA_FOV
@@ -40,8 +57,11 @@ class SwimmerScene:
         camera.position = (LOOK_X, 0.0, distance)      # the swimmer left of the centre, clear of the panel
         camera.look_at = (LOOK_X, 0.0, 0.0)
         camera.up = (0.0, 1.0, 0.0)
-        scene.add_grid("/grid", width=20.0, height=20.0, plane="xy", cell_size=0.5, section_size=1.0,
-                       position=(0.0, 0.0, 2 * FLOW_Z))
+        grid = scene.add_frame("/grid", show_axes=False, position=(0.0, 0.0, 2 * FLOW_Z))
+        for name, offset, colour in (("cells", GRID_CELL, (205, 205, 205)), ("sections", 0.0, (150, 150, 150))):
+            scene.add_line_segments(f"/grid/{name}", grid_lines(GRID_HALF_WIDTH, 2 * GRID_CELL, offset), colour,
+                                    thickness=1.0, thickness_units="screen")
+        self.grid = grid
         self.root = scene.add_frame("/swimmer", show_axes=False)
         self.links: list[viser.FrameHandle] = []
         self.centroid = scene.add_icosphere("/swimmer/centroid", radius=0.035, color=PATH_COLOR)

@@ -1,20 +1,16 @@
 """Helpers shared by the UI and job tests and by docs/screenshots/take.py: a free loopback port, polling, and
-Debian's headless Chromium driven by Selenium through Debian's chromedriver (a test tool's own browser download
-fails here)."""
+Debian's headless Chromium (`swimopt.app.browser`)."""
 from __future__ import annotations
 
 import io
 import json
 import socket
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMEDRIVER = Path("/usr/bin/chromedriver")
-HAVE_BROWSER = CHROMIUM.exists() and CHROMEDRIVER.exists()
+from swimopt.app.browser import CHROMEDRIVER, CHROMIUM, HAVE_BROWSER, chromium  # noqa: F401
 
 
 def free_port() -> int:
@@ -31,26 +27,6 @@ def wait_until(predicate, timeout: float = 10.0, step: float = 0.05) -> bool:
             return True
         time.sleep(step)
     return bool(predicate())
-
-
-def chromium(window: tuple[int, int] = (1400, 1000), downloads: Path | None = None):
-    """Headless Chromium (software WebGL) as a Selenium WebDriver; the caller quits it."""
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    options = webdriver.ChromeOptions()
-    options.binary_location = str(CHROMIUM)
-    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
-                "--enable-unsafe-swiftshader", "--disable-dev-shm-usage", "--hide-scrollbars",
-                "--disable-background-networking", "--disable-component-update", "--no-first-run",
-                f"--window-size={window[0]},{window[1]}"):
-        options.add_argument(arg)
-    if downloads is not None:
-        options.add_experimental_option("prefs", {"download.default_directory": str(downloads),
-                                                  "download.prompt_for_download": False})
-    driver = webdriver.Chrome(options=options, service=Service(str(CHROMEDRIVER)))
-    driver.set_window_size(*window)
-    return driver
 
 
 # ---- finding viser's controls on the page ------------------------------------------------------------------------

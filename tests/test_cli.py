@@ -64,6 +64,7 @@ def test_fluid_evaluation_says_whether_the_run_reached_its_periodic_regime(capsy
      "--periodic-min-cycles = 2: must be from 4"),
     (["evaluate", "--preset", "testA", "--until-periodic", "0.01"], "--until-periodic and --record apply to the fluid"),
     (["optimize", "--preset", "testA", "--out", "x", "--until-periodic", "2"], "--until-periodic = 2: must lie in"),
+    (["bench", "explorer", "--seconds", "0"], "--seconds = 0"),
 ])
 def test_bad_input_is_one_clear_line(capsys, args, needle):
     assert main(args) == 2

@@ -356,6 +356,21 @@ def test_scene_nodes_exist_and_move(ui):
     assert np.allclose(path[0, 0, :2], 0.0) and np.allclose(path[:, :, 2], 0.0)
 
 
+def test_the_grid_marks_every_half_chord(ui):
+    """The grid under the swimmer is the scale of the view: a line every 0.5 (2a), darker every 1, over [-10, 10]."""
+    scene = ui.server.scene
+    at = {}
+    for name in ("cells", "sections"):
+        pts = np.asarray(scene.get_handle_by_name(f"/grid/{name}").points)
+        vertical = pts[np.isclose(pts[:, 0, 0], pts[:, 1, 0])]
+        horizontal = pts[np.isclose(pts[:, 0, 1], pts[:, 1, 1])]
+        assert len(vertical) + len(horizontal) == len(pts) and np.allclose(pts[:, :, 2], 0.0)
+        at[name] = sorted(round(float(v), 4) for v in vertical[:, 0, 0])
+        assert at[name] == sorted(round(float(v), 4) for v in horizontal[:, 0, 1])
+    assert at["sections"] == [float(v) for v in np.arange(-10.0, 10.5, 1.0)]
+    assert at["cells"] == [float(v) for v in np.arange(-9.5, 10.0, 1.0)]
+
+
 def test_paused_time_slider_places_the_links(ui):
     ui.gait.h.play.value = False
     time.sleep(0.1)

@@ -186,3 +186,13 @@ def test_a_fluid_job_from_the_browser(browser, tmp_path):
 
     assert wait_until(lambda: live_frames() >= 2, 60, step=1.0), f"{rrd} holds {live_frames()} aligned live frames"
     assert_flow_lines_up(rrd, "/live/candidate0/")                        # every frame's image on its level's box
+
+
+def test_bench_explorer_measures_the_page_at_rest():
+    """`swimopt bench explorer`: the explorer's page loads in the headless browser and the CPU of browser and
+    server over the measuring time is reported (a benchmark, not a speed test: no bound is asserted)."""
+    from swimopt.app.bench import bench_explorer
+
+    result = bench_explorer(seconds=2.0, settle_s=1.0)
+    assert result["page_loaded"] and result["seconds"] >= 2.0
+    assert 0.0 <= result["server_cores"] and 0.0 < result["browser_cores"] < 2.5  # the browser drew at least once
