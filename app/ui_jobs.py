@@ -106,6 +106,19 @@ def convergence_series(events: list[dict]) -> tuple[np.ndarray, np.ndarray, np.n
     return np.arange(1, len(best) + 1, dtype=float), np.array(best), np.array(mean), np.array(failed)
 
 
+def display_exponent(*series: np.ndarray) -> int:
+    """The power of ten k >= 0 the convergence plot multiplies the objective by, so that the largest finite |value|
+    reads with two significant digits or more: the plot's numbers keep three decimals, so a fluid F_eta near 0.01
+    would label neighbouring ticks alike (0.0015 and 0.002 both as "0.002"). 0 for values of 0.1 and above."""
+    finite = [np.abs(v[np.isfinite(v)]) for v in series]
+    largest = max((float(v.max()) for v in finite if v.size), default=0.0)
+    return -math.floor(math.log10(largest)) if 0.0 < largest < 0.1 else 0
+
+
+def objective_axis_label(exponent: int) -> str:
+    return "objective" if exponent == 0 else f"objective x 1e{exponent}"
+
+
 @dataclass
 class InFlight:
     """The newest frame of a fluid job's evaluations in flight (read from the frame files its workers write)."""
@@ -257,6 +270,7 @@ class JobCard:
     status: viser.GuiMarkdownHandle
     seq: int = -1          # last history sequence number seen (-1: none yet)
     shown: tuple = ()
+    exponent: int = 0      # the plot shows the objective x 10^exponent (`display_exponent`)
 
 
 CONVERGENCE_SERIES = ({"label": "policy update"},
@@ -441,7 +455,12 @@ class JobsPanel:
         card.seq = max([card.seq] + [int(e["seq"]) for e in events if "seq" in e])
         x, best, mean, failed = convergence_series(hist)
         if len(x):
-            card.plot.data = (x, best, mean, failed)
+            exponent = display_exponent(best, mean)
+            if exponent != card.exponent:
+                card.exponent = exponent
+                card.plot.axes = tuple({**a, "label": objective_axis_label(exponent)} if a.get("scale") == "objective"
+                                       else a for a in CONVERGENCE_AXES)
+            card.plot.data = (x, best * 10.0 ** exponent, mean * 10.0 ** exponent, failed)
 
     def _add_card(self, info: JobInfo) -> JobCard:
         gui = self.app.widgets.gui

@@ -24,7 +24,7 @@ viser = pytest.importorskip("viser", reason="the web UI needs viser (pip install
 
 from swimopt.assets import EXAMPLES_DIR  # noqa: E402
 from swimopt.app.ui import ExplorerApp, add_serve_command, serve  # noqa: E402
-from swimopt.app.ui_jobs import convergence_series  # noqa: E402
+from swimopt.app.ui_jobs import convergence_series, display_exponent, objective_axis_label  # noqa: E402
 from support import free_port, wait_until  # noqa: E402
 from swimopt.optim.gaitfile import GaitFile  # noqa: E402
 from swimopt.optim.jobs import STRATEGIES, JobManager  # noqa: E402
@@ -506,6 +506,8 @@ def test_polling_shows_progress_summary_and_plot(ui, small_job):
     assert 1 <= len(updates) <= 3
     x, best, mean, failed = view.plot.data
     assert list(x) == list(range(1, len(updates) + 1))              # updates count from 1, in whole numbers
+    scale = 10.0 ** view.exponent                                    # shown x 10^k, and the axis says so
+    best, mean = best / scale, mean / scale
     assert list(best) == pytest.approx([e["best_objective"] for e in updates])
     evaluations = [e for e in ui.backend.manager.history(small_job) if e["type"] == "evaluation"]
     first = [e["objective"] for e in evaluations if e["update"] == 1]
@@ -513,7 +515,7 @@ def test_polling_shows_progress_summary_and_plot(ui, small_job):
     assert failed[0] == sum(v is None for v in first)
     assert best[-1] == pytest.approx(info.best_objective)
     axes = {a["label"] for a in view.plot.axes}
-    assert {"policy update", "objective", "failed"} <= axes
+    assert {"policy update", objective_axis_label(view.exponent), "failed"} <= axes
 
 
 def test_history_is_fetched_incrementally_and_cancel_stops_the_job(ui):
@@ -594,6 +596,19 @@ def test_start_refuses_an_invalid_study(ui):
         ui.jobs.h.population.value = 0
     assert "population = 1: must be from 2" in ui.jobs.h.start_md.content
     assert len(ui.backend.list()) == n
+
+
+def test_small_objectives_are_plotted_scaled_so_that_their_ticks_read_apart():
+    """The plot's numbers keep three decimals: a fluid F_eta of about 0.01 is shown x 1e2 (the axis says so); the
+    surrogate's objectives of 0.1 and above are shown as they are."""
+    nan = np.nan
+    assert display_exponent(np.array([0.0012, 0.0126, nan]), np.array([nan, 0.011])) == 2
+    assert display_exponent(np.array([0.05])) == 2 and display_exponent(np.array([0.0009])) == 4
+    assert display_exponent(np.array([0.19, -0.5])) == 0 and display_exponent(np.array([nan])) == 0
+    for values in (np.array([0.0012, 0.0126]), np.array([0.05, 0.099]), np.array([3e-5, 8e-5])):
+        shown = values * 10.0 ** display_exponent(values)
+        assert 1.0 <= np.abs(shown).max() < 10.0                      # two significant digits at three decimals
+    assert objective_axis_label(0) == "objective" and objective_axis_label(2) == "objective x 1e2"
 
 
 def test_convergence_series_keeps_failed_evaluations_apart():
