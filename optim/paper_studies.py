@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from swimopt.assets import ASSETS_DIR
-from swimopt.optim.jobs.directory import export_gait, read_job_spec
+from swimopt.optim.jobs.directory import best_by, export_gait, read_job_spec
 from swimopt.optim.jobs.spec import JobSpec
 from swimopt.optim.store import Store
 from swimopt.optim.study import load_preset
@@ -86,20 +86,9 @@ def search_progress(store: Store, study: PaperStudy) -> dict[str, Any] | None:
         return None
     events = store.events(study.name)
     best = {f: {"objective": e["objective"], "params": e["params"], "evaluation": e["id"]}
-            for f, e in best_per_fidelity(events).items()}
+            for f, e in best_by(events, "fidelity").items()}
     return {"status": row["status"], "phase": row["phase"], "updates": sum(e["type"] == "update" for e in events),
             "evaluations": row["evaluations"], "best": best, "error": row["error"]}
-
-
-def best_per_fidelity(events: list[dict]) -> dict[str, dict]:
-    """The best evaluation event of each fidelity, in the order the search reached them (the first of equals)."""
-    best: dict[str, dict] = {}
-    for event in events:
-        if event.get("type") == "evaluation" and event.get("objective") is not None:
-            f = event["fidelity"]
-            if f not in best or event["objective"] > best[f]["objective"]:
-                best[f] = event
-    return best
 
 
 # the metrics of a study's results table, in the record's names (U_t in U_ref, work in 1/2 rho U_ref^2 (2a)^2)
@@ -127,7 +116,7 @@ def results_table(store: Store, study: PaperStudy, workspace: str | Path) -> lis
         return []
     rows = [result_row("search", f"best of the search on {fidelity} (evaluation {event['id']})", fidelity,
                        event["params"], event["metrics"])
-            for fidelity, event in best_per_fidelity(store.events(study.name)).items()]
+            for fidelity, event in best_by(store.events(study.name), "fidelity").items()]
     check = read_verification(Path(workspace) / study.name)
     if check is not None and check["verify"]["status"] == STATUS_OK:
         rows.append(result_row("verified", f"the {check['search']['grid']} optimum re-evaluated",

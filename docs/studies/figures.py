@@ -21,7 +21,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from swimopt.optim.paper_studies import STUDIES, best_per_fidelity, search_progress  # noqa: E402
+from swimopt.optim.jobs.directory import best_by  # noqa: E402
+from swimopt.optim.paper_studies import STUDIES, search_progress  # noqa: E402
 from swimopt.optim.store import DB_NAME, Store  # noqa: E402
 from swimopt.optim.study import load_preset  # noqa: E402
 
@@ -63,7 +64,8 @@ def convergence_figure(name: str, objective: str, events: list[dict], path: Path
 
 def joint_power_figure(study, events: list[dict], path: Path) -> Path | None:
     """Hinge powers tau_i dq_i/dt and P_tot over the last period of the best design on each fluid grid."""
-    best = {f: e for f, e in best_per_fidelity(events).items() if f != "surrogate" and e["metrics"].get("joint_power")}
+    best = {f: e for f, e in best_by(events, "fidelity").items()
+            if f != "surrogate" and e["metrics"].get("joint_power")}
     if not best:
         return None
     config = load_preset(study.preset).with_objective(study.objective)

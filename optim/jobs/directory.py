@@ -124,6 +124,18 @@ def evaluation_counts(events: list[dict]) -> dict[str, int]:
     return counts
 
 
+def best_by(events: list[dict], key: str) -> dict[str, dict]:
+    """The best evaluation event (largest objective; the first of equals) for each value of the events' `key`
+    ("phase": per task of the job, "fidelity": per grid), in the order the job reached them."""
+    best: dict[str, dict] = {}
+    for event in events:
+        if event.get("type") == "evaluation" and event.get("objective") is not None:
+            k = event[key]
+            if k not in best or event["objective"] > best[k]["objective"]:
+                best[k] = event
+    return best
+
+
 def best_evaluation(events: list[dict], job_dir: str | Path) -> dict:
     """The job's best successful evaluation event: on the target (last) task when the job has one, since objectives
     of different fidelities are not comparable."""

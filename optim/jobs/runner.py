@@ -20,7 +20,7 @@ from typing import Protocol, Sequence
 import numpy as np
 
 from swimopt.optim.backends import EnvSpec, make_backend
-from swimopt.optim.jobs.directory import create_job, gait_file, workspace_of
+from swimopt.optim.jobs.directory import best_by, create_job, gait_file, workspace_of
 from swimopt.optim.jobs.spec import SOURCE_FIDELITY, JobSpec, Phase
 from swimopt.optim.optimizer import Optimizer, restore_optimizer, start_optimizer
 from swimopt.optim.store import CheckpointError, Store, checkpoint_error, evaluation_key
@@ -266,12 +266,7 @@ class JobRunner:
         events = self.store.events(self.job_id)
         # the best is the phase's, from its evaluations (the events are the record; a checkpoint of an older
         # swimopt may hold the best over all phases)
-        self.best = None
-        for event in events:
-            if (event["type"] == "evaluation" and event["phase"] == self.phases[index].task
-                    and event["objective"] is not None
-                    and (self.best is None or event["objective"] > self.best["objective"])):
-                self.best = event
+        self.best = best_by(events, "phase").get(self.phases[index].task)
         self.store.update_job(self.job_id, best_objective=self._best_value())
         if self.best is not None:
             self._best_gait_file(self.best).write(self.out / "best_gait.json")
