@@ -290,12 +290,12 @@ def bench_explorer(seconds: float = 30.0, settle_s: float = 15.0) -> dict:
     machine without a GPU), the animation paused, no job running. Once the page shows its panel, and `settle_s`
     later, the CPU seconds per wall second over `seconds` of the browser's processes and of the server (this
     process)."""
-    import socket
     import tempfile
 
     import psutil
 
     from swimopt.app.browser import chromium
+    from swimopt.app.recording import free_port
     from swimopt.app.ui import ExplorerApp
 
     def cpu(processes) -> float:
@@ -308,11 +308,8 @@ def bench_explorer(seconds: float = 30.0, settle_s: float = 15.0) -> dict:
                 pass
         return total
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
     with tempfile.TemporaryDirectory(prefix="swimopt-bench-explorer-") as workspace, \
-            ExplorerApp(port=port, workspace=workspace, animate=False) as app:
+            ExplorerApp(port=free_port("127.0.0.1"), workspace=workspace, animate=False) as app:
         driver = chromium()
         panel = lambda: "Start from" in (driver.execute_script("return document.body.innerText") or "")  # noqa: E731
         try:

@@ -374,8 +374,8 @@ class RerunViewer:
         self.probe_host = "127.0.0.1" if wildcard else host          # where this machine reaches the viewer
         self.public_host = public_host or self.probe_host            # the address in the URLs a browser opens
         self.config_dir = Path(config_dir)
-        self.grpc_port = grpc_port or _free_port(self.probe_host if wildcard else host)
-        self.web_port = web_port or _free_port(self.probe_host if wildcard else host)
+        self.grpc_port = grpc_port or free_port(self.probe_host if wildcard else host)
+        self.web_port = web_port or free_port(self.probe_host if wildcard else host)
         self.proc = None
 
     @property
@@ -450,7 +450,7 @@ def _rerun_binary() -> str:
     return found
 
 
-def _free_port(host: str) -> int:
+def free_port(host: str) -> int:
     import socket
 
     with socket.socket() as s:

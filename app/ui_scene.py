@@ -57,11 +57,10 @@ class SwimmerScene:
         camera.position = (LOOK_X, 0.0, distance)      # the swimmer left of the centre, clear of the panel
         camera.look_at = (LOOK_X, 0.0, 0.0)
         camera.up = (0.0, 1.0, 0.0)
-        grid = scene.add_frame("/grid", show_axes=False, position=(0.0, 0.0, 2 * FLOW_Z))
+        scene.add_frame("/grid", show_axes=False, position=(0.0, 0.0, 2 * FLOW_Z))
         for name, offset, colour in (("cells", GRID_CELL, (205, 205, 205)), ("sections", 0.0, (150, 150, 150))):
             scene.add_line_segments(f"/grid/{name}", grid_lines(GRID_HALF_WIDTH, 2 * GRID_CELL, offset), colour,
                                     thickness=1.0, thickness_units="screen")
-        self.grid = grid
         self.root = scene.add_frame("/swimmer", show_axes=False)
         self.links: list[viser.FrameHandle] = []
         self.centroid = scene.add_icosphere("/swimmer/centroid", radius=0.035, color=PATH_COLOR)
