@@ -7,8 +7,8 @@ them without running anything.
 
 TRANSFER.json: the output of `swimopt bench transfer ... --json` (per-cycle objectives of every fluid evaluation);
 RECORD.json: `swimopt evaluate ... --json` records (per_cycle), compared as one more set; `--store`: every
-full-length evaluation of one fluid fidelity in a workspace's store (e.g. a study's search, read only). For every setting
-(TOL, K = periods, MIN = min_cycles) and every set of distinct designs it reports the periods run (mean, and the
+full-length evaluation of one fluid fidelity in a workspace's store (e.g. a study's search, read only). For every
+setting (TOL, K = periods, MIN = min_cycles) and every set of distinct designs it reports the periods run (mean, and the
 saving against the full runs), Spearman's rank correlation of the stopped objective with the full-length one, the
 design best after the early stop (its full-length objective against the best one, and its rank there) and the
 full-length rank of the five best designs after the early stop.
@@ -98,7 +98,6 @@ def main(argv):
     parser.add_argument("--objective", default="efficiency", choices=("efficiency", "speed"))
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    as_json = args.json
     sets = transfer_sets(args.paths[0]) if args.paths else {}
     if len(args.paths) > 1:
         sets["fresh records"] = record_set(args.paths[1:])
@@ -107,7 +106,7 @@ def main(argv):
     if not sets:
         parser.error("give TRANSFER.json or --store")
     out = {name: [replay(distinct, rule) for rule in SETTINGS] for name, distinct in sets.items()}
-    if as_json:
+    if args.json:
         print(json.dumps(out, indent=1))
         return 0
     names = list(out)
