@@ -795,7 +795,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
                   f"{lv['seconds_per_coarse_step'] * 1e3:.1f} ms per coarse step")
             la = result["launch"]
             print(f"  kernel launch {la['empty_us']:.0f} us; a 300-element loop: parallel {la['parallel_us']:.0f} us, "
-                  f"serial {la['serial_us']:.0f} us")
+                  f"serial {la['serial_us']:.0f} us; with the coupled step's arguments {la['args_us']:.0f} us, "
+                  f"{la['args_launcher_us']:.0f} us through the solver's launcher")
             spread = ", ".join(f"{n}: {c:.2f}" for n, c in result["loop_spread"]["cores_used"].items())
             print(f"  cores used by a loop of n iterations: {spread}")
         return 0

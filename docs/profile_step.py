@@ -24,6 +24,7 @@ def main(grid_name: str = "default", n: int = 50, threads: int | None = None) ->
     from swimopt.assets import EXAMPLES_DIR
     from swimopt.solver.fsi import SwimmerRun
     from swimopt.solver.lbm.grid import NestedGrid
+    from swimopt.solver.lbm.launch import Launcher
 
     gait_file = GaitFile.read(EXAMPLES_DIR / "ref3_sample.json")
     grid = NestedGrid(grid_name)
@@ -32,23 +33,29 @@ def main(grid_name: str = "default", n: int = 50, threads: int | None = None) ->
     ti.sync()
     stats = collections.defaultdict(lambda: [0, 0.0])
     call = kernel_impl.Kernel.__call__
+    launch = Launcher.__call__
 
-    def timed(self, *args, **kwargs):
-        t0 = time.perf_counter()
-        out = call(self, *args, **kwargs)
-        ti.sync()
-        entry = stats[self.func.__qualname__]
-        entry[0] += 1
-        entry[1] += time.perf_counter() - t0
-        return out
+    def timed(original, name_of):
+        def wrapper(self, *args, **kwargs):
+            t0 = time.perf_counter()
+            out = original(self, *args, **kwargs)
+            ti.sync()
+            entry = stats[name_of(self)]
+            entry[0] += 1
+            entry[1] += time.perf_counter() - t0
+            return out
+        return wrapper
 
-    kernel_impl.Kernel.__call__ = timed
+    # the hot kernels go through `Launcher` (solver/lbm/launch.py), the others through Taichi's own call
+    kernel_impl.Kernel.__call__ = timed(call, lambda k: k.func.__qualname__)
+    Launcher.__call__ = timed(launch, lambda launcher: launcher._kernel.func.__qualname__)
     t0 = time.perf_counter()
     for _ in range(n):
         grid.step(1, before_finest=run.before_finest)
         grid.track(run.centroid())
     total = (time.perf_counter() - t0) / n * 1e3
     kernel_impl.Kernel.__call__ = call
+    Launcher.__call__ = launch
     print(f"{grid_name}: {total:.2f} ms per coarse step ({n} steps, a sync after every kernel)")
     for name, (count, seconds) in sorted(stats.items(), key=lambda kv: -kv[1][1]):
         print(f"  {name:45s} {count / n:5.1f} calls {seconds / n * 1e3:7.2f} ms")

@@ -19,6 +19,7 @@ from ..errors import check_int
 from .fluid import Fluid
 from .grid import NestedGrid
 from .gridconfig import GridConfig
+from .launch import Launcher
 
 
 def _threads() -> int:
@@ -129,14 +130,29 @@ class _Launches:
             for i in range(self.x.shape[0]):
                 self.x[i] += 1.0
 
+    @ti.kernel
+    def with_args(self, p: ti.i32, first: ti.i32, slots: ti.i32, n: ti.i32, w: ti.f32, flag: ti.template(),
+                  out: ti.types.ndarray(dtype=ti.f32, ndim=2)):
+        """The argument list of the coupled step's kernels (ints, a float, a variant flag, a result array)."""
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            if ti.static(flag):
+                out[0, 0] = w * (p + first + slots + n)
+
 
 def bench_launch(repeat: int = 2000) -> dict:
-    """Microseconds per call of `_Launches`' kernels (Python call included), with the caller's threads."""
+    """Microseconds per call of `_Launches`' kernels (Python call included), with the caller's threads; `args_us`
+    and `args_launcher_us`: a kernel with the coupled step's kind of arguments, called as Taichi does it and through
+    `launch.Launcher` (what the solver's hot kernels use)."""
     repeat = check_int("bench.repeat", repeat, lo=10)
     k = _Launches()
     out = {"threads": _threads(), "repeat": repeat}
-    for name in ("empty", "parallel", "serial"):
-        fn = getattr(k, name)
+    result = np.zeros((1, 1), dtype=np.float32)
+    fast = Launcher(k, "with_args")
+    calls = {"empty": k.empty, "parallel": k.parallel, "serial": k.serial,
+             "args": lambda: k.with_args(0, 1, 2, 3, 0.5, True, result),
+             "args_launcher": lambda: fast(0, 1, 2, 3, 0.5, True, result)}
+    for name, fn in calls.items():
         fn()
         ti.sync()
         t0 = time.perf_counter()

@@ -44,6 +44,7 @@ import taichi as ti
 from ..errors import ConfigError, check_number
 from .equilibrium import feq
 from .fluid import LANES, Fluid
+from .launch import Launcher
 from .lattice import EX, EY, OPP, Q, W
 
 SIDES = ("left", "right", "bottom", "top")
@@ -86,6 +87,7 @@ class FarField:
         self.u_conv_lu = None if u_conv_lu is None else check_number("boundary.u_conv_lu", u_conv_lu, lo=0.0, hi=1.0)
         self.set_far_field(u_lu, rho_lu)
         self._primed = False  # the convective outflow needs an old value: zero-gradient on the first call
+        self._launch_equilibrium_sides = Launcher(self, "_equilibrium_sides")
 
     def set_far_field(self, u_lu, rho_lu: float = 1.0) -> None:
         """Velocity and density of the equilibrium sides (lattice units)."""
@@ -129,7 +131,7 @@ class FarField:
                 self._wall_side(p, SIDES.index(side), self._length(side))
         mask = sum(1 << SIDES.index(side) for side, kind in self.kinds.items() if kind == "equilibrium")
         if mask:
-            self._equilibrium_sides(p, mask, self.rho_lu, *self.u_lu)
+            self._launch_equilibrium_sides(p, mask, self.rho_lu, *self.u_lu)
         self._primed = True
 
     def reset(self) -> None:

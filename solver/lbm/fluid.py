@@ -46,6 +46,7 @@ from ..errors import ConfigError, check_int, check_number
 from . import collision as col
 from .equilibrium import edot, feq
 from .forcing import half_force_velocity
+from .launch import Launcher
 from .lattice import CS2, EX, EY, OPP, PAIRS, Q, W, W_NP
 from .moments import moments
 
@@ -137,6 +138,7 @@ class Fluid:
         self._cur = 0
         self.steps_done = 0
         self.post_collision = None  # see attach_post_collision
+        self._launch_step = Launcher(self, "_step")
         self.init_equilibrium()
 
     # ------------------------------------------------------------------ state access
@@ -153,7 +155,7 @@ class Fluid:
     def step(self, n: int = 1) -> None:
         """Advance n time steps with the force field as it is now."""
         for _ in range(n):
-            self._step(self._cur, self.omega_plus, self.omega_minus)
+            self._launch_step(self._cur, self.omega_plus, self.omega_minus)
             self._cur = 1 - self._cur
         self.steps_done += n
 

@@ -61,6 +61,7 @@ import taichi as ti
 from ..errors import ConfigError, check_int, check_number
 from ..units import LatticeUnits
 from .fluid import Fluid
+from .launch import Launcher
 
 KERNELS = {"yang4": 2.5, "peskin4": 2.0}  # name -> support radius (cells)
 DEFAULT_KERNEL = "yang4"
@@ -268,6 +269,8 @@ class ImmersedBoundary:
         self._axes.from_numpy(axes_lu.astype(np.float32))
         self._fresh = True
         self._placed = False
+        self._launch_move_pass = Launcher(self, "_move_pass")
+        self._launch_enclosed = Launcher(self, "_enclosed")
 
     # ------------------------------------------------------------------ conversion of states
 
@@ -333,7 +336,7 @@ class ImmersedBoundary:
             states_lu = self.states_to_lu(states)
         if states_lu is not None:  # move and force in one launch
             s = self._states_f32(states_lu)
-            self._move_pass(s, bool(self._placed), self.fluid.parity, n_iter, int(self.measure_slip), self._red)
+            self._launch_move_pass(s, bool(self._placed), self.fluid.parity, n_iter, int(self.measure_slip), self._red)
             self._placed = True
         elif not self._placed:
             raise ConfigError("ibm.states", None, "give the body states before the first forcing pass")
@@ -376,7 +379,7 @@ class ImmersedBoundary:
         current state (call after `Fluid.step`, before the next forcing pass changes the force field)."""
         if not self._placed:
             raise ConfigError("ibm.states", None, "give the body states first")
-        self._enclosed(self.fluid.parity, self._enc)
+        self._launch_enclosed(self.fluid.parity, self._enc)
         e = self._enc.astype(np.float64)
         u = self.units
         mom_scale = u.rho * u.dx ** 3 / u.dt

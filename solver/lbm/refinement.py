@@ -39,6 +39,7 @@ import numpy as np
 import taichi as ti
 
 from .fluid import Fluid
+from .launch import Launcher
 from .lattice import EX, EY, Q, W
 from .moments import moments
 
@@ -148,6 +149,8 @@ class LevelCoupling:
                                        (f_[0], g_[0], g_[2], g_[3]), (g_[1], f_[1], g_[2], g_[3])])
         # the coarse states (time-blended) of those cells, indexed from the footprint's corner
         self._cs = ti.Vector.field(NV, ti.f32, shape=(nx // 2 + 2, ny // 2 + 2))
+        self._launch_fill_ring = Launcher(self, "_fill_ring")
+        self._launch_restrict = Launcher(self, "_restrict")
 
     # ------------------------------------------------------------------ public stages
 
@@ -159,7 +162,7 @@ class LevelCoupling:
         `reuse_old=True` takes the t_old states from this coupling's previous fill, which must have been at
         weight_new = 0 with the coarse level unchanged since (the second fine step of a coarse step)."""
         pn = self.coarse.parity
-        self._fill_ring(1 - pn, pn, float(weight_new), int(reuse_old), self.fine.parity, *self._group(self.STENCIL),
+        self._launch_fill_ring(1 - pn, pn, float(weight_new), int(reuse_old), self.fine.parity, *self._group(self.STENCIL),
                         *self._group(self.RING if full else self.INNER))
 
     def fill_region(self, i0: int, i1: int, j0: int, j1: int) -> None:
@@ -173,7 +176,7 @@ class LevelCoupling:
 
     def restrict(self) -> None:
         """Overwrite the band of coarse cells along the fine box edge (current copy) from the fine current copy."""
-        self._restrict(self.fine.parity, self.coarse.parity, *self._group(self.BAND_G))
+        self._launch_restrict(self.fine.parity, self.coarse.parity, *self._group(self.BAND_G))
 
     def restrict_all(self) -> None:
         """Overwrite every coarse cell under the fine valid box (current copy) from the fine current copy."""

@@ -35,7 +35,8 @@ def test_launch_costs_are_reported():
     from swimopt.solver.lbm.bench import bench_launch
 
     r = bench_launch(repeat=20)
-    assert r["threads"] == 1 and all(r[k] > 0 for k in ("empty_us", "parallel_us", "serial_us"))
+    assert r["threads"] == 1 and all(r[k] > 0 for k in ("empty_us", "parallel_us", "serial_us", "args_us",
+                                                          "args_launcher_us"))
 
 
 def test_loop_spread_reports_cores_used_per_loop_length():
