@@ -28,6 +28,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from swimopt.solver.case import ENERGY_UNIT, CaseConfig
+from swimopt.solver.errors import ConfigError
 
 # Rerun keeps one default blueprint per application id: surrogate jobs, fluid jobs and single evaluations have their
 # own, so a fluid job's layout never hides a surrogate job's convergence.
@@ -320,6 +321,26 @@ class EvaluationRecorder(FrameLogger):
 
     def close(self) -> None:
         finish(self.rec, *self._where)
+
+
+def replay_recording(path: str | Path, recording_id: str, stream_url: str | None = None,
+                     save_to: str | Path | None = None) -> int:
+    """Send a stored evaluation recording (an .rrd file, e.g. a shipped optimum's) as the recording `recording_id`,
+    with the fluid layout, to the Rerun viewer at `stream_url` and/or into the file `save_to`; returns the number of
+    chunks sent. A file that is not a readable recording is a ConfigError naming it."""
+    from rerun.chunk import RrdReader
+
+    try:
+        chunks = list(RrdReader(str(path)).stream().collect().stream())  # its (first) recording, not the layout
+    except Exception as err:  # the reader's own errors: missing, truncated, not an .rrd, no recording in it
+        raise ConfigError("recording", str(path), f"is not a readable Rerun recording ({err})") from None
+    rec = rr.RecordingStream(APP_IDS["evaluation"], recording_id=recording_id)
+    rec.set_sinks(*([rr.GrpcSink(stream_url)] if stream_url else []) + ([rr.FileSink(str(save_to))] if save_to else []))
+    rec.send_recording_name(recording_id)
+    rec.send_blueprint(rrb.Blueprint(fluid_blueprint(), rrb.TimePanel(timeline=TIMELINE), collapse_panels=True))
+    rr.send_chunks(chunks, recording=rec)
+    finish(rec, Path(path), stream_url)
+    return len(chunks)
 
 
 def finish(rec: rr.RecordingStream, path: Path, stream_url: str | None) -> None:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -529,6 +530,20 @@ def source_options() -> list[str]:
     """What a study can start from: a preset, a published optimum of the paper's studies (`swimopt studies`; only
     those shipped), or scratch."""
     return preset_names() + [OPTIMUM_PREFIX + s.name for s in STUDIES if s.shipped_path.exists()] + [SCRATCH]
+
+
+def optimum_recording(study: PaperStudy, workspace: Path) -> Path | None:
+    """The Rerun recording of a published optimum: the one shipped beside its gait file, else one made into the
+    explorer's workspace (`recording_target`); None if neither exists."""
+    for path in (study.recording_path, recording_target(study, workspace)):
+        if path.is_file():
+            return path
+    return None
+
+
+def recording_target(study: PaperStudy, workspace: Path) -> Path:
+    """Where the explorer looks for a recording the user made of a published optimum."""
+    return Path(workspace) / "recordings" / f"{study.name}.rrd"
 
 
 def published_study(source: str) -> PaperStudy | None:

@@ -8,8 +8,9 @@ from typing import TYPE_CHECKING
 import viser
 
 from swimopt.app.ui_model import (LIVE_CHECK_MAX_PARAMS, ConstraintCheck, FormState, ParamChoice, Validation, kind_of,
-                                  parameter_names, preset_form, published_study, resize_form, source_options)
-from swimopt.app.ui_widgets import show_error
+                                  optimum_recording, parameter_names, preset_form, published_study, recording_target,
+                                  resize_form, source_options)
+from swimopt.app.ui_widgets import error_html, show_error
 from swimopt.optim.gaitfile import GaitFile
 from swimopt.solver.body import MAX_LINKS, MIN_LINKS
 from swimopt.solver.case import ENERGY_UNIT
@@ -39,6 +40,8 @@ class ParamHandles:
 class StudyHandles:
     source: viser.GuiDropdownHandle
     description: viser.GuiMarkdownHandle
+    recording: viser.GuiButtonHandle        # a published optimum's recording, into the Rerun viewer
+    recording_md: viser.GuiMarkdownHandle
     links: viser.GuiNumberHandle
     equal: viser.GuiCheckboxHandle
     total: viser.GuiNumberHandle
@@ -68,6 +71,10 @@ class StudyPanel:
         gui, f, cb = w.gui, app.state.form, w.callback
         source = gui.add_dropdown("Start from", source_options(), initial_value=f.source, hint=SOURCE_HINT)
         description = gui.add_markdown("")
+        recording = gui.add_button("Open its recording in Rerun", visible=False,
+                                   hint="one period of the published optimum at the verification grid: vorticity, "
+                                   "pressure, outline, midline and joint powers")
+        recording_md = gui.add_markdown("", visible=False)
         with gui.add_folder("Body"):
             links = gui.add_number("Links", f.n_links, min=MIN_LINKS, max=MAX_LINKS, step=1,
                                    hint=f"{MIN_LINKS} to {MAX_LINKS} links")
@@ -96,7 +103,7 @@ class StudyPanel:
                                       hint=f"work limit of the speed objective (Eq. 22), in {ENERGY_UNIT}")
             objective_err = gui.add_markdown("", visible=False)
         status = gui.add_markdown("")
-        self.h = h = StudyHandles(source, description, links, equal, total, lengths_folder, minor, gap, body_err,
+        self.h = h = StudyHandles(source, description, recording, recording_md, links, equal, total, lengths_folder, minor, gap, body_err,
                                   params_folder, params_err, derived, derived_err, rows, rows_err, check, check_now,
                                   objective, w_target, objective_err, status)
         h.source.on_update(cb(lambda e: self.load_source(h.source.value)))
@@ -108,6 +115,7 @@ class StudyPanel:
         for handle, attr in ((h.derived, "derived"), (h.rows, "rows"), (h.objective, "objective")):
             handle.on_update(cb(lambda e, attr=attr, handle=handle: self._set_form(attr, handle.value)))
         h.check_now.on_click(lambda e: app.submit_check(force=True))
+        h.recording.on_click(cb(lambda e: self.open_recording()))
 
     # ---- events -----------------------------------------------------------------------------------------------
     def load_source(self, source: str) -> None:
@@ -120,10 +128,37 @@ class StudyPanel:
             self.app.state.form.source = source
             self.app.sync_widgets()
             self.app.form_changed()
+        self.h.recording.visible = study is not None
+        self.h.recording_md.content, self.h.recording_md.visible = "", False
         if study is not None:
             gf = GaitFile.read(study.shipped_path)
             self.app.gait.show_imported(gf, study.shipped_path.name)
             self.app.load_gait(gf)
+
+    def open_recording(self) -> str:
+        """The published optimum's recording into the Rerun viewer, or what to do when there is none (or no viewer);
+        returns what the panel shows."""
+        from swimopt.app.recording import replay_recording
+
+        study, app = published_study(self.app.state.form.source), self.app
+        if study is None:
+            return ""
+        path = optimum_recording(study, app.workspace)
+        if path is None:
+            text = (f"No recording of this optimum yet: `{study.recording_command(recording_target(study, app.workspace))}`"
+                    f" makes it (30 periods from rest at `{study.verify_grid}`, about 70 core-minutes at `paper`); "
+                    "then press again.")
+        elif app.viewer is None:
+            text = f"The Rerun viewer is off (`swimopt serve --no-rerun`): `rerun {path}` opens the recording."
+        else:
+            try:
+                replay_recording(path, f"optimum-{study.name}", stream_url=app.viewer.grpc_url)
+                text = (f"In the [Rerun viewer]({app.rerun_url}): `{path.name}`, one period of the optimum at "
+                        f"`{study.verify_grid}` (recording `optimum-{study.name}`).")
+            except ConfigError as err:
+                text = error_html(str(err))
+        self.h.recording_md.content, self.h.recording_md.visible = text, True
+        return text
 
     def _on_links(self) -> None:
         try:

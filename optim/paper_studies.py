@@ -49,6 +49,17 @@ class PaperStudy:
     def shipped_path(self) -> Path:
         return STUDIES_DIR / f"{self.name}.json"
 
+    @property
+    def recording_path(self) -> Path:
+        """Where the shipped optimum's Rerun recording (one period at `verify_grid`) ships, beside its gait file."""
+        return STUDIES_DIR / f"{self.name}.rrd"
+
+    def recording_command(self, path: str | Path) -> str:
+        """The command that makes that recording at `path`: the shipped optimum replayed at the verification grid
+        (30 periods from rest), the last period recorded."""
+        return (f"swimopt evaluate --study {self.name} --fidelity {self.verify_grid} --record {path} "
+                f"--record-last 1")
+
     def job_spec(self, workers: int | None = None) -> JobSpec:
         """The search job: the preset with this study's objective; no flow frames are kept (metrics only)."""
         study = load_preset(self.preset).with_objective(self.objective)

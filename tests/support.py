@@ -29,6 +29,50 @@ def wait_until(predicate, timeout: float = 10.0, step: float = 0.05) -> bool:
     return bool(predicate())
 
 
+class SavingGrpcServer:
+    """Rerun's own gRPC server on loopback, saving every message it receives into `path`: a stand-in for the
+    viewer's server whose received recording a test can read back (`rerun --serve-grpc --save`)."""
+
+    def __init__(self, path):
+        from swimopt.app.recording import _rerun_binary
+
+        self.path, self.port = path, free_port()
+        self.url = f"rerun+http://127.0.0.1:{self.port}/proxy"
+        self.grpc_url = self.url  # as `app.recording.RerunViewer` names it
+        self._cmd = [_rerun_binary(), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(self.port),
+                     "--save", str(path)]
+
+    def __enter__(self) -> "SavingGrpcServer":
+        import subprocess
+
+        self.proc = subprocess.Popen(self._cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        assert wait_until(self._listening, timeout=30), "rerun's gRPC server did not start"
+        return self
+
+    def _listening(self) -> bool:
+        with socket.socket() as s:
+            return s.connect_ex(("127.0.0.1", self.port)) == 0
+
+    def received(self) -> list:
+        """The chunks of the recording received (stops the server: its file is then complete); the ids of the
+        recordings received are then `recording_ids`."""
+        import warnings
+
+        from rerun.chunk import RrdReader
+
+        self.__exit__()
+        with warnings.catch_warnings():  # what the server saves has no footer: read as a stream, as Rerun says
+            warnings.filterwarnings("ignore", message="RRD file has no footer")
+            reader = RrdReader(str(self.path))
+            self.recording_ids = [entry.recording_id for entry in reader.recordings()]
+            return list(reader.stream().collect().stream())
+
+    def __exit__(self, *exc) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            self.proc.wait(timeout=30)
+
+
 # ---- finding viser's controls on the page ------------------------------------------------------------------------
 def page_text(driver) -> str:
     return driver.execute_script("return document.body ? document.body.innerText : ''") or ""

@@ -1,4 +1,5 @@
-"""A surrogate job's Rerun recording holds the convergence entities, on the update timeline, and no flow."""
+"""A surrogate job's Rerun recording holds the convergence entities, on the update timeline, and no flow; the
+viewer binds loopback; a stored evaluation recording (a shipped optimum's) replays into a viewer whole."""
 import json
 import subprocess
 import sys
@@ -73,3 +74,60 @@ def test_evaluate_records_only_the_last_periods(tmp_path):
     assert record["status"] == "ok" and record["recording"]["frames"] == 5
     t_over_t = sorted(t / 1e9 for t in entity_rows(rrd, "/power/total", index=TIMELINE))
     assert len(t_over_t) == 5 and 1.0 - 1e-6 <= t_over_t[0] and t_over_t[-1] <= 2.0 + 1e-6
+
+
+def _evaluation_recording(path, frames: int = 3):
+    """An evaluation recording of `frames` flow frames (a vortex pair beside a 2-link outline), as `swimopt evaluate
+    --record` writes it."""
+    import numpy as np
+
+    from swimopt.app.recording import EvaluationRecorder
+    from swimopt.solver.case import CaseConfig
+
+    x, y = np.meshgrid(np.linspace(-2, 2, 40), np.linspace(-2, 2, 40), indexing="ij")
+    rec = EvaluationRecorder(path, recording_id="evaluate-paper", case=CaseConfig(), period=1.0)
+    for k in range(frames):
+        w = np.exp(-((x - 0.5) ** 2 + y ** 2) * 4) - np.exp(-((x + 0.5) ** 2 + y ** 2) * 4)
+        rec({"t": 0.5 * k, "box": {"x": [-2.0, 2.0], "y": [-2.0, 2.0]}, "vorticity": 0.02 * w * (1 + k),
+             "pressure": 1e-4 * w, "outlines": np.zeros((2, 8, 2)) + [[[0.0, -0.5]], [[0.0, 0.5]]],
+             "midline": np.array([[0.0, -0.5], [0.0, 0.5]]), "centroid": np.zeros(2),
+             "joint_power": np.array([0.1 * k])})
+    rec.close()
+    return path
+
+
+def test_a_stored_recording_replays_into_the_viewer_whole(tmp_path):
+    """What `replay_recording` sends to a viewer's gRPC server is the stored recording: every entity, every frame's
+    values, under the new recording id; a file that is no recording is an error naming it."""
+    import pytest
+    from rerun.chunk import RrdReader
+
+    from swimopt.app.recording import replay_recording
+    from swimopt.solver.errors import ConfigError
+    from tests.support import SavingGrpcServer
+
+    stored = _evaluation_recording(tmp_path / "optimum.rrd")
+    with SavingGrpcServer(tmp_path / "received.rrd") as server:
+        sent = replay_recording(stored, "optimum-ref3-efficiency", stream_url=server.url)
+        received = server.received()
+    original = list(RrdReader(str(stored)).stream().collect().stream())
+    assert sent == len(original) > 0
+
+    def rows(chunks, entity):
+        out = {}
+        for chunk in chunks:
+            if chunk.entity_path == entity and not chunk.is_static:
+                batch = chunk.to_record_batch()
+                for name in batch.schema.names:
+                    if ":" in name:
+                        out.setdefault(name, []).extend(map(str, batch.column(name).to_pylist()))
+        return out
+
+    entities = {c.entity_path for c in original}
+    assert {c.entity_path for c in received} >= entities and "/power/total" in entities
+    for entity in ("/power/total", "/flow/world/vorticity"):
+        assert rows(received, entity) == rows(original, entity) != {}
+    assert server.recording_ids == ["optimum-ref3-efficiency"]
+    (tmp_path / "not.rrd").write_text("not a recording")
+    with pytest.raises(ConfigError, match="not.rrd.*is not a readable Rerun recording"):
+        replay_recording(tmp_path / "not.rrd", "x", save_to=tmp_path / "out.rrd")

@@ -225,8 +225,36 @@ def test_a_published_optimum_starts_the_study_with_its_gait_and_metrics(ui, tmp_
     assert st.preview.gait.phases == pytest.approx(gf.gait.phases)
     assert st.imported == gf and "ref3-speed.json" in ui.gait.h.import_md.content
     assert not ui.gait.h.import_eval.disabled
+    _opens_its_recording(ui, tmp_path)
     ui.load_source("ref3")
     ui.wait_idle()
+    assert not ui.study.h.recording.visible  # a preset has no recording to open
+
+
+def _opens_its_recording(ui, tmp_path):
+    """"Open its recording in Rerun": without a recording, the command that makes one; with one made into the
+    workspace or shipped (which comes first) but no viewer, how to open the file; with a viewer, the recording sent
+    to it whole."""
+    from swimopt.optim.paper_studies import get_study
+    from tests.support import SavingGrpcServer
+    from tests.test_recording import _evaluation_recording
+
+    study, h = get_study("ref3-speed"), ui.study.h
+    assert h.recording.visible and not h.recording_md.visible
+    h.recording.value = True  # click
+    made = ui.workspace / "recordings" / "ref3-speed.rrd"
+    assert h.recording_md.visible and f"swimopt evaluate --study ref3-speed --fidelity paper --record {made} " \
+        "--record-last 1" in h.recording_md.content
+    viewer, ui.viewer = ui.viewer, None
+    _evaluation_recording(made)
+    assert f"rerun {made}" in ui.study.open_recording()
+    _evaluation_recording(study.recording_path)      # shipped beside the gait file
+    assert f"rerun {study.recording_path}" in ui.study.open_recording()
+    with SavingGrpcServer(tmp_path / "viewer.rrd") as server:
+        ui.viewer = server
+        assert "In the [Rerun viewer]" in ui.study.open_recording()
+        assert server.received() and server.recording_ids == ["optimum-ref3-speed"]
+    ui.viewer = viewer
 
 
 def test_constraint_rows_are_checked_live(ui):

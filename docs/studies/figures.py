@@ -8,6 +8,13 @@ each update's mean and the best so far; failed evaluations are marked apart at t
 `<name>-joint-power.png`, the power of each hinge and P_tot over the last period of the best design on each fluid grid
 (from the evaluation's record, in 1/2 rho U_ref^2 (2a)^2 per period T: the area under P_tot is W_tot). Prints the rows
 of the progress table (evaluations per fidelity, best so far on each).
+
+    python docs/studies/figures.py --snapshots default [--cycles 30] [--threads 1]
+
+also draws `<name>-vorticity-<grid>.png`: the vorticity around the best design of the search on that grid and around
+the surrogate's best design, each swimming `--cycles` periods from rest in the fluid on that grid, at the middle and
+the end of the last period. Each run is made once and its two frames kept in the study's job directory
+(`snapshots/`, the evaluation's frame files); a later call draws from them.
 """
 from __future__ import annotations
 
@@ -21,6 +28,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from swimopt.app.recording import VORTICITY_RANGE, load_frame  # noqa: E402
+from swimopt.optim.backends import FrameWriter  # noqa: E402
 from swimopt.optim.jobs.directory import best_by  # noqa: E402
 from swimopt.optim.paper_studies import STUDIES, search_progress  # noqa: E402
 from swimopt.optim.store import DB_NAME, Store  # noqa: E402
@@ -95,10 +104,71 @@ def joint_power_figure(study, events: list[dict], path: Path) -> Path | None:
     return path
 
 
+def snapshot_frames(study, event: dict, grid: str, cache: Path, cycles: int, threads: int | None) -> list[dict]:
+    """Frames at the middle and the end of the last of `cycles` periods of `event`'s design swimming from rest on
+    `grid`: computed once (one fluid evaluation), then read from `cache`."""
+    directory = cache / f"{grid}-{cycles}-evaluation-{event['id']}"
+    done = directory / "record.json"
+    if not done.exists():
+        import json
+        import shutil
+
+        from swimopt.solver.fsi import LBMEnvironment
+
+        shutil.rmtree(directory, ignore_errors=True)  # an interrupted run's frames
+        config = load_preset(study.preset).with_objective(study.objective)
+        body, gait = config.configs(event["design"])
+        writer = FrameWriter(directory, period=gait.period, cycles=cycles)
+        last = (cycles - 0.75) * gait.period  # the frames come every half period, give or take a step
+        env = LBMEnvironment(config.case, config.objective, grid, cycles=cycles, threads=threads)
+        record = env.evaluate_one(body, gait, on_frame=lambda f: writer(f) if f["t"] >= last else None,
+                                  frames_per_cycle=2)
+        done.write_text(json.dumps({"evaluation": event["id"], "fidelity": event["fidelity"], "grid": grid,
+                                    "status": record.get("status"), "speed": record.get("speed"),
+                                    "work": record.get("work")}))
+    return [load_frame(p) for p in sorted(directory.glob("*/[0-9]*.npz"))]
+
+
+def vorticity_figure(study, events: list[dict], grid: str, cache: Path, path: Path, cycles: int = 30,
+                     threads: int | None = None) -> Path | None:
+    """Vorticity around the best design on `grid` and the surrogate's best, both swimming in the fluid on `grid`."""
+    best = best_by(events, "fidelity")
+    rows = [(f"best on {f} (evaluation {best[f]['id']})", best[f]) for f in (grid, "surrogate") if f in best]
+    if not rows:
+        return None
+    u_ref = load_preset(study.preset).case.u_ref
+    fig, axes = plt.subplots(len(rows), 2, figsize=(8.4, 4.4 * len(rows)), constrained_layout=True, squeeze=False)
+    image = None
+    for ax_row, (label, event) in zip(axes, rows):
+        frames = snapshot_frames(study, event, grid, cache, cycles, threads)
+        for ax, frame in zip(ax_row, frames[-2:]):
+            (x0, x1), (y0, y1) = frame["box"]["x"], frame["box"]["y"]
+            omega = np.asarray(frame["vorticity"], dtype=np.float32).T / u_ref  # [i, j] -> rows of y
+            image = ax.imshow(omega, origin="lower", extent=(x0, x1, y0, y1), cmap="RdBu_r",
+                              vmin=-VORTICITY_RANGE, vmax=VORTICITY_RANGE)
+            for outline in frame["outlines"]:
+                ax.fill(outline[:, 0], outline[:, 1], color="0.25", linewidth=0)
+            mid = np.asarray(frame["midline"])
+            ax.plot(mid[:, 0], mid[:, 1], color="w", linewidth=0.8, marker="o", markersize=2)
+            ax.set(xlim=(x0, x1), ylim=(y0, y1), aspect="equal", xlabel="x (2a)", ylabel="y (2a)",
+                   title=f"t / T = {frame['t'] / frame['period']:.2f}")
+            ax.text(0.02, 0.98, ", ".join(f"{k} = {v:.3f}" for k, v in event["params"].items()),
+                    transform=ax.transAxes, fontsize=7, color="k", va="top")
+        ax_row[0].set_ylabel(f"{label}\ny (2a)")
+    fig.colorbar(image, ax=axes, shrink=0.6, label="vorticity (U_ref / 2a)")
+    fig.suptitle(f"{study.name}: swimming in the fluid on {grid}")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--workspace", default="studies")
     parser.add_argument("--out", default=str(Path(__file__).parent))
+    parser.add_argument("--snapshots", metavar="GRID", help="also the vorticity snapshots on this fluid grid")
+    parser.add_argument("--cycles", type=int, default=30, help="periods from rest of the snapshot runs (default 30)")
+    parser.add_argument("--threads", type=int, help="threads of the snapshot runs (default all cores)")
     args = parser.parse_args()
     workspace = Path(args.workspace)
     if not (workspace / DB_NAME).exists():
@@ -119,7 +189,12 @@ def main() -> None:
             best = "; ".join(f"{f} {b['objective']:.4g} at " + ", ".join(f"{k} = {v:.3f}" for k, v in b["params"].items())
                              for f, b in progress["best"].items())
             print(f"| {day} | `{study.name}` ({progress['status']}, phase {progress['phase']}) | {counts} | {best} |")
-            for path in (figure, power):
+            snapshots = None
+            if args.snapshots:
+                snapshots = vorticity_figure(study, events, args.snapshots, workspace / study.name / "snapshots",
+                                             Path(args.out) / f"{study.name}-vorticity-{args.snapshots}.png",
+                                             args.cycles, args.threads)
+            for path in (figure, power, snapshots):
                 if path:
                     print(f"  figure: {path}")
     finally:
