@@ -103,9 +103,9 @@ class StudyPanel:
                                       hint=f"work limit of the speed objective (Eq. 22), in {ENERGY_UNIT}")
             objective_err = gui.add_markdown("", visible=False)
         status = gui.add_markdown("")
-        self.h = h = StudyHandles(source, description, recording, recording_md, links, equal, total, lengths_folder, minor, gap, body_err,
-                                  params_folder, params_err, derived, derived_err, rows, rows_err, check, check_now,
-                                  objective, w_target, objective_err, status)
+        self.h = h = StudyHandles(source, description, recording, recording_md, links, equal, total, lengths_folder,
+                                  minor, gap, body_err, params_folder, params_err, derived, derived_err, rows, rows_err,
+                                  check, check_now, objective, w_target, objective_err, status)
         h.source.on_update(cb(lambda e: self.load_source(h.source.value)))
         h.links.on_update(cb(lambda e: self._on_links()))
         h.equal.on_update(cb(lambda e: self._on_equal()))
@@ -145,9 +145,9 @@ class StudyPanel:
             return ""
         path = optimum_recording(study, app.workspace)
         if path is None:
-            text = (f"No recording of this optimum yet: `{study.recording_command(recording_target(study, app.workspace))}`"
-                    f" makes it (30 periods from rest at `{study.verify_grid}`, about 70 core-minutes at `paper`); "
-                    "then press again.")
+            command = study.recording_command(recording_target(study, app.workspace))
+            text = (f"No recording of this optimum yet: `{command}` makes it (30 periods from rest at "
+                    f"`{study.verify_grid}`, about 70 core-minutes at `paper`); then press again.")
         elif app.viewer is None:
             text = f"The Rerun viewer is off (`swimopt serve --no-rerun`): `rerun {path}` opens the recording."
         else:

@@ -123,10 +123,17 @@ def snapshot_frames(study, event: dict, grid: str, cache: Path, cycles: int, thr
         env = LBMEnvironment(config.case, config.objective, grid, cycles=cycles, threads=threads)
         record = env.evaluate_one(body, gait, on_frame=lambda f: writer(f) if f["t"] >= last else None,
                                   frames_per_cycle=2)
+        ok = record.get("status") == "ok"
         done.write_text(json.dumps({"evaluation": event["id"], "fidelity": event["fidelity"], "grid": grid,
-                                    "status": record.get("status"), "speed": record.get("speed"),
-                                    "work": record.get("work")}))
+                                    "status": record.get("status"), "objective": config.objective.value(record)
+                                    if ok else None}))
     return [load_frame(p) for p in sorted(directory.glob("*/[0-9]*.npz"))]
+
+
+def snapshot_record(cache: Path, grid: str, cycles: int, event: dict) -> dict:
+    import json
+
+    return json.loads((cache / f"{grid}-{cycles}-evaluation-{event['id']}" / "record.json").read_text())
 
 
 def vorticity_figure(study, events: list[dict], grid: str, cache: Path, path: Path, cycles: int = 30,
@@ -154,7 +161,9 @@ def vorticity_figure(study, events: list[dict], grid: str, cache: Path, path: Pa
                    title=f"t / T = {frame['t'] / frame['period']:.2f}")
             ax.text(0.02, 0.98, ", ".join(f"{k} = {v:.3f}" for k, v in event["params"].items()),
                     transform=ax.transAxes, fontsize=7, color="k", va="top")
-        ax_row[0].set_ylabel(f"{label}\ny (2a)")
+        run = snapshot_record(cache, grid, cycles, event)
+        value = "failed" if run["objective"] is None else f"{run['objective']:.4g}"
+        ax_row[0].set_ylabel(f"{label}\n{study.objective} here: {value}\ny (2a)")
     fig.colorbar(image, ax=axes, shrink=0.6, label="vorticity (U_ref / 2a)")
     fig.suptitle(f"{study.name}: swimming in the fluid on {grid}")
     fig.savefig(path, dpi=110)
