@@ -19,6 +19,7 @@ from swimopt.optim.study import load_preset
 from swimopt.solver.errors import ConfigError
 
 SHIPPED = sorted(STUDIES_DIR.glob("*.json")) if STUDIES_DIR.exists() else []
+RECORDINGS = sorted(STUDIES_DIR.glob("*.rrd")) if STUDIES_DIR.exists() else []
 
 
 def test_the_six_studies_are_each_preset_with_each_of_its_objectives():
@@ -142,6 +143,20 @@ def test_every_shipped_study_file_is_a_valid_gait_that_replays_on_the_surrogate(
     assert gf.objective.kind == study.objective and gf.provenance["preset"] == study.preset
     assert main(["evaluate", "--study", study.name, "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["status"] == "ok"
+
+
+@pytest.mark.parametrize("path", RECORDINGS, ids=[p.stem for p in RECORDINGS])
+def test_every_shipped_recording_is_one_period_of_a_shipped_optimum(path):
+    """A recording ships beside its optimum's gait file and holds what the explorer's "Open its recording" shows:
+    the flow, the body and the joint powers, over one period."""
+    from swimopt.app.recording import entity_rows, recording_entities
+
+    get_study(path.stem)
+    assert (STUDIES_DIR / f"{path.stem}.json").exists()
+    assert {"/flow/world/vorticity", "/flow/world/pressure", "/flow/world/body/outline", "/power/total"} \
+        <= recording_entities(path)
+    times = sorted(entity_rows(path, "/power/total", index="t_over_T"))
+    assert len(times) >= 10 and 0.85e9 <= times[-1] - times[0] <= 1.0e9  # one period: 10 frames, in ns of t / T
 
 
 def test_studies_results_tabulates_each_optimum_and_compares_the_presets(tmp_path, capsys):
