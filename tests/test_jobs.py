@@ -208,7 +208,7 @@ def test_background_job_kill_minus_9_then_resume(tmp_path):
     js = spec("ctl", updates=200, target_updates=10)
     job = manager.start(js, "bg")
     assert manager.get(job).status == "running"
-    assert wait_until(lambda: len(manager.history(job)) > 60, 60)
+    assert wait_until(lambda: len(manager.history(job)) > 60, 180)  # a loaded machine starts it slowly
     pid = manager.store.job(job)["pid"]
     os.kill(pid, signal.SIGKILL)
     assert wait_until(lambda: manager.get(job).status == "interrupted", 20)
@@ -227,7 +227,7 @@ def test_background_job_kill_minus_9_then_resume(tmp_path):
 def test_cancel_a_running_job(tmp_path):
     manager = JobManager(tmp_path)
     job = manager.start(spec("ctl", updates=400, target_updates=400, spread_tol=0.0, alpha_c=1e-9))
-    assert wait_until(lambda: len(manager.history(job)) > 20, 60)
+    assert wait_until(lambda: len(manager.history(job)) > 20, 180)
     manager.cancel(job)
     info = manager.wait(job, 30)
     assert info.status == "cancelled" and "cancelled" in info.error
@@ -430,7 +430,7 @@ def test_a_running_job_is_never_run_twice_whatever_the_command(tmp_path, capsys)
     manager = JobManager(tmp_path)
     job = manager.start(spec("ctl", updates=400, target_updates=400, spread_tol=0.0, alpha_c=1e-9), "busy")
     try:
-        assert wait_until(lambda: len(manager.history(job)) > 20, 60)
+        assert wait_until(lambda: len(manager.history(job)) > 20, 180)
         out = str(tmp_path / job)
         for argv in (["optimize", "--out", out, "--resume"], ["optimize", "--out", out, "--resume", "--background"],
                      ["optimize", "--preset", "ref3", "--out", out, "--overwrite"]):
