@@ -101,8 +101,11 @@ def _describe(row: dict[str, Any]) -> str:
         lines.append(f"{'':18s} search: not started in this workspace (swimopt studies run {row['name']})")
     else:
         counts = ", ".join(f"{n} {f}" for f, n in search["evaluations"].items()) or "no"
-        lines.append(f"{'':18s} search: {search['status']}, phase {search['phase']}, {search['updates']} updates, "
-                     f"{counts} evaluations")
+        done = search["updates_per_fidelity"]
+        updates = ", ".join(f"{done.get(f, 0)} of at most {n} on {f}" for f, n in search["update_budget"].items())
+        lines.append(f"{'':18s} search: {search['status']}, phase {search['phase']}")
+        lines.append(f"{'':18s}   updates: {updates}")
+        lines.append(f"{'':18s}   evaluations: {counts}")
         for fidelity, best in search["best"].items():
             params = ", ".join(f"{k} = {v:.4f}" for k, v in best["params"].items())
             lines.append(f"{'':18s}   best on {fidelity}: {best['objective']:.6g} at {params}")

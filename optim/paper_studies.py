@@ -50,6 +50,11 @@ class PaperStudy:
         return STUDIES_DIR / f"{self.name}.json"
 
     @property
+    def update_budget(self) -> dict[str, int]:
+        """The most updates of each fidelity of the plan, in the order the search takes them."""
+        return {"surrogate": self.updates, self.middle_grid: self.middle_updates, self.target_grid: self.target_updates}
+
+    @property
     def recording_path(self) -> Path:
         """Where the shipped optimum's Rerun recording (one period at `verify_grid`) ships, beside its gait file."""
         return STUDIES_DIR / f"{self.name}.rrd"
@@ -90,15 +95,21 @@ def get_study(name: Any) -> PaperStudy:
 
 def search_progress(store: Store, study: PaperStudy) -> dict[str, Any] | None:
     """Where the study's search stands in the workspace of `store` (None: not started there): the job's status and
-    phase, its evaluations per fidelity, and the best design so far on each fidelity (objectives of different
-    fidelities are not comparable, so each has its own)."""
+    phase, its updates and evaluations per fidelity (`update_budget`: each fidelity's most updates in the plan), and
+    the best design so far on each fidelity (objectives of different fidelities are not comparable, so each has its
+    own)."""
     row = store.job(study.name)
     if row is None:
         return None
     events = store.events(study.name)
     best = {f: {"objective": e["objective"], "params": e["params"], "evaluation": e["id"]}
             for f, e in best_by(events, "fidelity").items()}
-    return {"status": row["status"], "phase": row["phase"], "updates": sum(e["type"] == "update" for e in events),
+    per_fidelity: dict[str, int] = {}
+    for e in events:
+        if e["type"] == "update":
+            per_fidelity[e["fidelity"]] = per_fidelity.get(e["fidelity"], 0) + 1
+    return {"status": row["status"], "phase": row["phase"], "updates": sum(per_fidelity.values()),
+            "updates_per_fidelity": per_fidelity, "update_budget": study.update_budget,
             "evaluations": row["evaluations"], "best": best, "error": row["error"]}
 
 
