@@ -46,12 +46,10 @@ class SavingGrpcServer:
         import subprocess
 
         self.proc = subprocess.Popen(self._cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        assert wait_until(self._listening, timeout=30), "rerun's gRPC server did not start"
-        return self
+        from swimopt.app.recording import _listening
 
-    def _listening(self) -> bool:
-        with socket.socket() as s:
-            return s.connect_ex(("127.0.0.1", self.port)) == 0
+        assert wait_until(lambda: _listening("127.0.0.1", self.port), timeout=30), "rerun's gRPC server did not start"
+        return self
 
     def received(self) -> list:
         """The chunks of the recording received (stops the server: its file is then complete); the ids of the

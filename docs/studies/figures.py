@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import json
 from pathlib import Path
 
 import matplotlib
@@ -104,13 +105,14 @@ def joint_power_figure(study, events: list[dict], path: Path) -> Path | None:
     return path
 
 
-def snapshot_frames(study, event: dict, grid: str, cache: Path, cycles: int, threads: int | None) -> list[dict]:
+def snapshot_frames(study, event: dict, grid: str, cache: Path, cycles: int,
+                    threads: int | None) -> tuple[list[dict], dict]:
     """Frames at the middle and the end of the last of `cycles` periods of `event`'s design swimming from rest on
-    `grid`: computed once (one fluid evaluation), then read from `cache`."""
+    `grid`, and the run's record (`record.json`: its status and objective): computed once (one fluid evaluation),
+    then read from `cache`."""
     directory = cache / f"{grid}-{cycles}-evaluation-{event['id']}"
     done = directory / "record.json"
     if not done.exists():
-        import json
         import shutil
 
         from swimopt.solver.fsi import LBMEnvironment
@@ -127,13 +129,7 @@ def snapshot_frames(study, event: dict, grid: str, cache: Path, cycles: int, thr
         done.write_text(json.dumps({"evaluation": event["id"], "fidelity": event["fidelity"], "grid": grid,
                                     "status": record.get("status"), "objective": config.objective.value(record)
                                     if ok else None}))
-    return [load_frame(p) for p in sorted(directory.glob("*/[0-9]*.npz"))]
-
-
-def snapshot_record(cache: Path, grid: str, cycles: int, event: dict) -> dict:
-    import json
-
-    return json.loads((cache / f"{grid}-{cycles}-evaluation-{event['id']}" / "record.json").read_text())
+    return [load_frame(p) for p in sorted(directory.glob("*/[0-9]*.npz"))], json.loads(done.read_text())
 
 
 def vorticity_figure(study, events: list[dict], grid: str, cache: Path, path: Path, cycles: int = 30,
@@ -147,7 +143,7 @@ def vorticity_figure(study, events: list[dict], grid: str, cache: Path, path: Pa
     fig, axes = plt.subplots(len(rows), 2, figsize=(8.4, 4.4 * len(rows)), constrained_layout=True, squeeze=False)
     image = None
     for ax_row, (label, event) in zip(axes, rows):
-        frames = snapshot_frames(study, event, grid, cache, cycles, threads)
+        frames, run = snapshot_frames(study, event, grid, cache, cycles, threads)
         for ax, frame in zip(ax_row, frames[-2:]):
             (x0, x1), (y0, y1) = frame["box"]["x"], frame["box"]["y"]
             omega = np.asarray(frame["vorticity"], dtype=np.float32).T / u_ref  # [i, j] -> rows of y
@@ -161,7 +157,6 @@ def vorticity_figure(study, events: list[dict], grid: str, cache: Path, path: Pa
                    title=f"t / T = {frame['t'] / frame['period']:.2f}")
             ax.text(0.02, 0.98, ", ".join(f"{k} = {v:.3f}" for k, v in event["params"].items()),
                     transform=ax.transAxes, fontsize=7, color="k", va="top")
-        run = snapshot_record(cache, grid, cycles, event)
         value = "failed" if run["objective"] is None else f"{run['objective']:.4g}"
         ax_row[0].set_ylabel(f"{label}\n{study.objective} here: {value}\ny (2a)")
     fig.colorbar(image, ax=axes, shrink=0.6, label="vorticity (U_ref / 2a)")
