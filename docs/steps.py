@@ -5,8 +5,9 @@
 
 One Taichi thread. `coupled` prints the links' final states, the hinge torques and the window shifts (two
 checkouts that compute the same thing print the same line), then the time per coarse step of the stepping alone
-(after 4 warm-up steps); `fluid` prints the MLUPS of its stepping alone, per wall and per CPU second. Time whole processes, alternating the two checkouts, e.g. with `/usr/bin/time -f "%U %S"`
-or hyperfine; docs/benchmarks.md quotes the ratios of CPU seconds pair by pair. A developer's tool.
+(after 4 warm-up steps); `fluid` prints the MLUPS of its stepping alone, per wall and per CPU second. Time whole
+processes, alternating the two checkouts, e.g. with `/usr/bin/time -f "%U %S"` or hyperfine; docs/benchmarks.md
+quotes the ratios of CPU seconds pair by pair. A developer's tool.
 """
 import os
 import pathlib
