@@ -354,6 +354,14 @@ class Store:
         """`with store.transaction():` groups writes into one atomic commit (nested uses join the outer one)."""
         return _Transaction(self.db)
 
+    def abandon_transaction(self) -> None:
+        """Roll back a transaction that an exception left open: one raised by a signal handler (a job's SIGTERM)
+        between a transaction's BEGIN and the end of its `__enter__`, or inside its `__exit__` before the COMMIT,
+        escapes the `with` block's rollback. Its writes were one atomic group that did not complete, so none of
+        them stays, and the writes after it are not swallowed by a transaction that never commits."""
+        if self.db.in_transaction:
+            self.db.execute("ROLLBACK")
+
 
 class _Transaction:
     def __init__(self, db: sqlite3.Connection):
@@ -385,6 +393,8 @@ def pid_alive(pid: int | None) -> bool:
     try:
         with open(f"/proc/{pid}/stat") as handle:
             return handle.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:  # reaped between the signal and the read (where /proc exists at all)
+        return not os.path.isdir("/proc/self")
     except (OSError, IndexError):
         return True
 

@@ -234,6 +234,38 @@ def test_cancel_a_running_job(tmp_path):
     assert [j.id for j in manager.list()] == [job]
 
 
+def test_a_cancel_that_lands_inside_a_store_transaction_still_ends_the_job_cancelled(tmp_path, monkeypatch):
+    """SIGTERM raises `Cancelled` wherever the job is, also between a store transaction's BEGIN and the end of its
+    `__enter__`, out of the `with` block's reach. The job still ends `cancelled` (as another process reads the
+    store), the interrupted update leaves none of its writes, and resuming gives the uninterrupted job's history:
+    nothing lost, nothing counted twice."""
+    from swimopt.optim import store as store_module
+    from swimopt.optim.jobs.runner import Cancelled
+
+    js = spec("ctl")
+    whole = run_job(js, tmp_path / "a" / "whole")
+    enter, begun = store_module._Transaction.__enter__, []
+
+    def signalled_enter(self):
+        out = enter(self)
+        if self.outer:  # this one issued the BEGIN
+            begun.append(self.db.in_transaction)
+            if len(begun) == 12:  # well into the job
+                raise Cancelled()
+        return out
+
+    monkeypatch.setattr(store_module._Transaction, "__enter__", signalled_enter)
+    cancelled = run_job(js, tmp_path / "b" / "job")
+    monkeypatch.setattr(store_module._Transaction, "__enter__", enter)
+    assert cancelled.status == "cancelled" and len(begun) == 12 and begun[-1]
+    row = Store(tmp_path / "b").job("job")  # a fresh connection: what another process sees
+    assert row["status"] == "cancelled" and row["pid"] is None
+    kept = Store(tmp_path / "b").events("job")
+    assert comparable(kept) == comparable(read_history(tmp_path / "a" / "whole"))[: len(kept)]
+    assert run_job(None, tmp_path / "b" / "job", resume=True).status == whole.status == "finished"
+    assert comparable(Store(tmp_path / "b").events("job")) == comparable(read_history(tmp_path / "a" / "whole"))
+
+
 def _pool_workers(pid):
     """The evaluation workers (spawned multiprocessing children) of process `pid` (Linux /proc)."""
     out = []

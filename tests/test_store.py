@@ -2,6 +2,7 @@
 naming the file and what to do (never replaced, never a traceback), an older layout is migrated, a read-only store
 can be listed, and the evaluation cache never serves a result of another solver."""
 import json
+import os
 import shutil
 import sqlite3
 from pathlib import Path
@@ -9,8 +10,9 @@ from pathlib import Path
 import pytest
 
 from swimopt.app.cli import main
+from swimopt.optim import store as store_module
 from swimopt.optim.jobs import JobSpec, run_job
-from swimopt.optim.store import (DB_NAME, SCHEMA_VERSION, Store, evaluation_key, solver_fingerprint,
+from swimopt.optim.store import (DB_NAME, SCHEMA_VERSION, Store, evaluation_key, pid_alive, solver_fingerprint,
                                  source_fingerprint)
 from swimopt.optim.study import load_preset
 from swimopt.solver.errors import ConfigError
@@ -187,3 +189,15 @@ def test_a_damaged_checkpoint_is_refused_with_one_line_and_overwrite_starts_agai
         return [(e["params"], e["objective"]) for e in map(json.loads, text.splitlines()) if e["type"] == "evaluation"]
 
     assert evaluations((ws / "job" / "history.jsonl").read_text()) == evaluations(history)  # the same job again
+
+
+def test_a_process_reaped_between_the_signal_and_the_proc_read_is_dead(monkeypatch):
+    """`pid_alive` signals the pid, then reads /proc/<pid>/stat to tell a zombie from a live process; a parent that
+    reaps the zombie in between (a job manager's reaper thread, right after kill -9) removes the file. The process is
+    gone: dead, not alive (an "alive" here showed a killed job as running and refused its resume)."""
+    def reaped(path, *args, **kwargs):
+        raise FileNotFoundError(path)
+
+    assert pid_alive(os.getpid())
+    monkeypatch.setattr(store_module, "open", reaped, raising=False)
+    assert not pid_alive(os.getpid())
