@@ -6,6 +6,16 @@ import sys
 from tqdm import tqdm
 
 
+def duration(seconds: float) -> str:
+    """A time span as people read it: seconds below 90 s, minutes below 90 min, hours above."""
+    seconds = int(round(seconds))
+    if seconds < 90:
+        return f"{seconds} s"
+    if seconds < 5400:
+        return f"{seconds // 60} min"
+    return f"{seconds / 3600:.1f} h"
+
+
 class ProgressReporter:
     """A job reporter (see `optim.jobs.Reporter`) that draws progress on stderr."""
 

@@ -13,7 +13,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from swimopt.app.progress import ProgressReporter
+from swimopt.app.progress import ProgressReporter, duration
 from swimopt.optim.gaitfile import GaitFile
 from swimopt.optim.jobs import JobManager, run_job
 from swimopt.optim.paper_studies import (STUDIES, PaperStudy, compare, get_study, results_table, search_progress, ship,
@@ -106,6 +106,9 @@ def _describe(row: dict[str, Any]) -> str:
         lines.append(f"{'':18s} search: {search['status']}, phase {search['phase']}")
         lines.append(f"{'':18s}   updates: {updates}")
         lines.append(f"{'':18s}   evaluations: {counts}")
+        spent = ", ".join(f"{duration(s)} on {f}" for f, s in search["compute_s"].items())
+        if spent:
+            lines.append(f"{'':18s}   compute: {spent} (the evaluations' wall times, summed)")
         for fidelity, best in search["best"].items():
             params = ", ".join(f"{k} = {v:.4f}" for k, v in best["params"].items())
             lines.append(f"{'':18s}   best on {fidelity}: {best['objective']:.6g} at {params}")

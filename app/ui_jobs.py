@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any, Callable
 import numpy as np
 import viser
 
+from swimopt.app.progress import duration
 from swimopt.app.ui_widgets import error_html
 from swimopt.optim.environments import fidelities
 from swimopt.optim.gaitfile import GaitFile
@@ -200,15 +201,6 @@ def fluid_budget(info: JobInfo, events: list[dict], workers: int, current: InFli
     per_period = (sum(m["wall_s"] for m in timed) / sum(m["cycles"] for m in timed)) if timed else None
     return Budget(int(info.evaluations.get(grid, 0)), int(spec.get("target_updates", 60)) * int(population), cycles,
                   per_period, workers, current)
-
-
-def duration(seconds: float) -> str:
-    seconds = int(round(seconds))
-    if seconds < 90:
-        return f"{seconds} s"
-    if seconds < 5400:
-        return f"{seconds // 60} min"
-    return f"{seconds / 3600:.1f} h"
 
 
 def job_markdown(info: JobInfo, budget: Budget | None = None) -> str:

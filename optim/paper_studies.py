@@ -97,7 +97,9 @@ def search_progress(store: Store, study: PaperStudy) -> dict[str, Any] | None:
     """Where the study's search stands in the workspace of `store` (None: not started there): the job's status and
     phase, its updates and evaluations per fidelity (`update_budget`: each fidelity's most updates in the plan), and
     the best design so far on each fidelity (objectives of different fidelities are not comparable, so each has its
-    own)."""
+    own), and what the search cost on each fidelity (`compute_s`: the sum of its evaluations' wall times, each
+    evaluation once, an evaluation served from the store with the time it took when it was computed; the runs of
+    an update that did not complete count once the update does)."""
     row = store.job(study.name)
     if row is None:
         return None
@@ -105,12 +107,15 @@ def search_progress(store: Store, study: PaperStudy) -> dict[str, Any] | None:
     best = {f: {"objective": e["objective"], "params": e["params"], "evaluation": e["id"]}
             for f, e in best_by(events, "fidelity").items()}
     per_fidelity: dict[str, int] = {}
+    compute: dict[str, float] = {}
     for e in events:
         if e["type"] == "update":
             per_fidelity[e["fidelity"]] = per_fidelity.get(e["fidelity"], 0) + 1
+        elif e["type"] == "evaluation":
+            compute[e["fidelity"]] = compute.get(e["fidelity"], 0.0) + float(e["metrics"].get("wall_s") or 0.0)
     return {"status": row["status"], "phase": row["phase"], "updates": sum(per_fidelity.values()),
             "updates_per_fidelity": per_fidelity, "update_budget": study.update_budget,
-            "evaluations": row["evaluations"], "best": best, "error": row["error"]}
+            "evaluations": row["evaluations"], "compute_s": compute, "best": best, "error": row["error"]}
 
 
 # the metrics of a study's results table, in the record's names (U_t in U_ref, work in 1/2 rho U_ref^2 (2a)^2)

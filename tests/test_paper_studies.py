@@ -56,11 +56,14 @@ def test_studies_lists_the_searches_of_a_workspace(tmp_path, capsys):
     assert search["updates_per_fidelity"] == {"surrogate": 4} and search["update_budget"] == {
         "surrogate": 200, "coarse": 20, "default": 10}
     assert search["best"]["surrogate"]["objective"] == max(e["objective"] for e in evaluations)
+    assert search["compute_s"] == {"surrogate": pytest.approx(sum(e["metrics"]["wall_s"] for e in evaluations))}
+    assert search["compute_s"]["surrogate"] > 0
     assert all(rows[n]["search"] is None for n in rows if n != "ref3-efficiency")
     assert main(["studies", "--workspace", str(tmp_path)]) == 0
     text = capsys.readouterr().out
     assert "best on surrogate" in text and "swimopt studies run ref3-speed" in text
     assert "updates: 4 of at most 200 on surrogate, 0 of at most 20 on coarse, 0 of at most 10 on default" in text
+    assert "compute: 0 s on surrogate (the evaluations' wall times, summed)" in text  # four updates, milliseconds
 
 
 def test_studies_run_starts_then_resumes_the_same_search(tmp_path, monkeypatch, capsys):
