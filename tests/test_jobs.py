@@ -12,9 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from swimopt.optim import store as store_module
 from swimopt.optim.backends import EnvSpec, InlineBackend, LocalBackend
 from swimopt.optim.gaitfile import GaitFile
 from swimopt.optim.jobs import JobManager, JobSpec, export_gait, read_history, run_job
+from swimopt.optim.jobs.runner import Cancelled
 from swimopt.optim.store import pid_alive as _alive
 from swimopt.optim.store import Store
 from swimopt.optim.study import load_preset
@@ -239,9 +241,6 @@ def test_a_cancel_that_lands_inside_a_store_transaction_still_ends_the_job_cance
     `__enter__`, out of the `with` block's reach. The job still ends `cancelled` (as another process reads the
     store), the interrupted update leaves none of its writes, and resuming gives the uninterrupted job's history:
     nothing lost, nothing counted twice."""
-    from swimopt.optim import store as store_module
-    from swimopt.optim.jobs.runner import Cancelled
-
     js = spec("ctl")
     whole = run_job(js, tmp_path / "a" / "whole")
     enter, begun = store_module._Transaction.__enter__, []
