@@ -7,7 +7,9 @@ is a local optimum of the grid it was found on.
   both grids, against `periodic_tol` (None where a record has no periods: the surrogate);
 - **local optimum**: each free parameter stepped by +-`step` of its extent in the feasible set (steps that leave the
   feasible set are skipped: the optimum lies on that bound) and evaluated on the job's target grid; the design is a
-  local optimum when no step improves the objective.
+  local optimum when no step improves the objective of the design itself evaluated there by the same solver (the
+  `centre`: the search's own result when the solver is unchanged, served by the store; re-evaluated when the solver
+  changed since the search, so that neighbours and centre are compared on one footing).
 
 Every evaluation goes through the job's workspace store, so an interrupted verification resumes where it stopped
 and a repeated one computes nothing.
@@ -62,18 +64,19 @@ def verify_job(job_dir: str | Path, grid: str = "paper", step: float = 0.05, per
     try:
         fine = _evaluate(store, spec, grid, [best["design"]], workers)[0]
         kept, skipped = neighbours(spec, np.array(best["design"]), step)
-        around = _evaluate(store, spec, search_grid, [n["design"] for n in kept], workers) if kept else []
+        centre, *around = _evaluate(store, spec, search_grid, [best["design"]] + [n["design"] for n in kept], workers)
     finally:
         store.close()
     for entry, record in zip(kept, around):
         entry.update(objective=objective.value(record), status=record["status"])
-    better = [n for n in kept if n["objective"] is not None and n["objective"] > best["objective"]]
+    reference = objective.value(centre)
+    better = [n for n in kept if n["objective"] is not None and (reference is None or n["objective"] > reference)]
     result = {
         "design": best["design"], "params": best["params"], "objective_kind": objective.kind,
         "search": _grid_summary(search_grid, best["metrics"], best["objective"], objective, periodic_tol),
         "verify": _grid_summary(grid, fine, objective.value(fine), objective, periodic_tol),
-        "local": {"grid": search_grid, "step": step, "neighbours": kept, "skipped": skipped,
-                  "local_optimum": not better and all(n["status"] == STATUS_OK for n in kept),
+        "local": {"grid": search_grid, "step": step, "centre": reference, "neighbours": kept, "skipped": skipped,
+                  "local_optimum": reference is not None and not better and all(n["status"] == STATUS_OK for n in kept),
                   "improving": [n["parameter"] for n in better]},
     }
     (Path(job_dir) / VERIFICATION_FILE).write_text(json.dumps(result, indent=2) + "\n")

@@ -130,6 +130,7 @@ class SwimmerRun:
         self.work_on_fluid = 0.0  # since the start: -integral sum_i W_i . V_i dt, the links' work on the fluid
         self.forcing_work = 0.0  # since the start: the IBM force's work on the lattice's fluid at the markers' velocity
         self._failure: tuple[str, str] | None = None
+        self.mach_max = 0.0  # the highest lattice Mach number of the fluid at the checks so far (`NestedGrid.status`)
         self._timers = {"lbm": 0.0, "ibm": 0.0, "dynamics": 0.0}
         self._power = np.zeros(body.n_joints)
         self._a_prev = np.concatenate([np.zeros(N_BASE), gait.accelerations(0.0)])
@@ -279,10 +280,10 @@ class SwimmerRun:
         timers = dict(self._timers, total=wall)
         timers["lbm"] -= timers["ibm"] + timers["dynamics"]  # the grid step's time includes the hook
         if self._failure is not None:
-            return {"failure": self._failure, "timers": timers, "t": self.t}
+            return {"failure": self._failure, "timers": timers, "t": self.t, "mach_max": self.mach_max}
         change, energy = periods(cycles)
         return {"displacement": change[:, :2], "rotation": change[-1, 2], "work": energy, "cycles": cycles,
-                "timers": timers, "t": self.t, "series": self.series}
+                "timers": timers, "t": self.t, "series": self.series, "mach_max": self.mach_max}
 
     def _sample(self, centroid: np.ndarray) -> None:
         s = self.series
@@ -292,12 +293,13 @@ class SwimmerRun:
 
     def _check(self) -> tuple[str, str] | None:
         status = self.grid.status()
+        self.mach_max = max(self.mach_max, status.mach_max)
         if not status.ok:
             return "diverged", status.reason
         box = self.grid.level_box(self.grid.n_levels - 1)
         margin = 4 * self.grid.config.finest_dx
         pts = self.states[:, :2]
-        reach = self.body.a.max() + margin
+        reach = self.body.a + margin  # each link lies within its semi-major axis of its centre
         if (pts[:, 0] - reach < box.x0).any() or (pts[:, 0] + reach > box.x1).any() or \
                 (pts[:, 1] - reach < box.y0).any() or (pts[:, 1] + reach > box.y1).any():
             return "diverged", (f"the body left the finest level at t = {self.t:.4g} (centroid "
@@ -356,7 +358,7 @@ class LBMEnvironment:
         except ConfigError as err:
             return failed_record(self.fidelity, "invalid", str(err), wall_s=time.perf_counter() - start, **extra)
         wall = time.perf_counter() - start
-        extra["timers"] = result["timers"]
+        extra["timers"], extra["mach_max"] = result["timers"], result["mach_max"]
         if "failure" in result:
             kind, reason = result["failure"]
             return failed_record(self.fidelity, kind, reason, wall_s=wall, **extra)

@@ -10,9 +10,10 @@ Every environment returns one *metric record*, a dict with the same keys everywh
 export): `status` ("ok" or a failure kind), `reason`, `speed`, `work`, `positive_work`, `negative_work`, `net_work`,
 `efficiency`, `speed_score`, `rotation`, `displacement`, `fidelity`, `wall_s` (the fluid solver adds `per_cycle`:
 `speed`, `net_work`, `efficiency`, `speed_score` of every period from rest; `cycles` run of `max_cycles`, the early
-stop `until_periodic` or None, `last_change` of the objective over the last period). Units (docs/cases.md): speed
-in U_ref, energies in the paper's unit 1/2 rho U_ref^2 (2a)^2 (`solver.case.ENERGY_UNIT`; W_target = 24 in it),
-lengths in 2a, angles in rad. A failure is a record, not an exception.
+stop `until_periodic` or None, `last_change` of the objective over the last period; `mach_max`, the highest
+lattice Mach number |u| / c_s of the fluid on any level at the run's checks, in a failed run's record too).
+Units (docs/cases.md): speed in U_ref, energies in the paper's unit 1/2 rho U_ref^2 (2a)^2
+(`solver.case.ENERGY_UNIT`; W_target = 24 in it), lengths in 2a, angles in rad. A failure is a record, not an exception.
 """
 from __future__ import annotations
 

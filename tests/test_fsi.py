@@ -143,7 +143,46 @@ def test_rearward_travelling_wave_swims_head_first_on_the_coarse_grid():
     e_k = 0.5 * BodyConfig().mass * record["speed"] ** 2 / 0.5  # in the reported unit 1/2 rho U_ref^2 (2a)^2
     assert record["efficiency"] == pytest.approx(e_k / record["work"])
     assert len(record["joint_power"]) > 10 and len(record["centroid_path"]) == len(record["times"])
+    # the fluid beside the body moves with its surface, faster than the centroid: U_t in lattice units (U_ref is
+    # Ma c_s) bounds the highest lattice Mach number from below
+    assert record["speed"] * 0.04 < record["mach_max"] <= 0.3
 
+
+def test_a_run_faster_than_the_grids_mach_limit_is_a_failed_evaluation_that_says_so():
+    """The guard rail on compressibility: the same one-period run as above on a `coarse` grid whose `mach_limit` lies
+    below the highest lattice Mach number the run reaches stops as diverged, names the Mach number in its reason
+    and records how fast the fluid got (`mach_max` above the limit); under the preset's limit it is a success."""
+    from swimopt.solver.case import CaseConfig
+    from swimopt.solver.fsi import LBMEnvironment
+    from swimopt.solver.lbm.gridconfig import load_grid_config
+    from swimopt.solver.metrics import ObjectiveConfig
+
+    pair = (BodyConfig(), GaitConfig((0.8, 0.6), (0.0, -math.pi / 2)))
+    ok = LBMEnvironment(CaseConfig(), ObjectiveConfig(), grid="coarse", cycles=1).evaluate([pair])[0]
+    assert ok["status"] == "ok", ok["reason"]
+    limit = 0.8 * ok["mach_max"]
+    spec = {**load_grid_config("coarse").to_dict(), "mach_limit": limit, "name": "coarse-strict"}
+    failed = LBMEnvironment(CaseConfig(), ObjectiveConfig(), grid=spec, cycles=1).evaluate([pair])[0]
+    assert failed["status"] == "diverged" and "lattice Mach number" in failed["reason"]
+    assert limit < failed["mach_max"] <= ok["mach_max"]
+
+
+
+def test_a_long_head_link_and_a_short_tail_stay_inside_the_finest_level():
+    """var3's corner L1 = 1.8, L3 = 0.4 (L2 = 0.8): 3.2 long like ref3's swimmer, it starts well inside the finest
+    level, whose edge is about 0.4 past its tail tip. The check that the body stays inside bounds each link by its own
+    semi-major axis (the short tail link by 0.2, not by the head's 0.9): one period on `coarse` runs."""
+    from swimopt.optim.study import load_preset
+    from swimopt.solver.case import CaseConfig
+    from swimopt.solver.fsi import LBMEnvironment
+    from swimopt.solver.metrics import ObjectiveConfig
+
+    study = load_preset("var3")
+    design = [1.0, 1.0, -0.8, 1.8, 0.4]
+    body, gait = study.configs(design)
+    assert body.major_axes == pytest.approx((1.8, 0.8, 0.4)) and study.feasible_set().contains(design)
+    record = LBMEnvironment(CaseConfig(), ObjectiveConfig(), grid="coarse", cycles=1).evaluate([(body, gait)])[0]
+    assert record["status"] == "ok", record["reason"]
 
 def test_per_cycle_metrics_give_every_shorter_run_and_an_early_stop_is_a_shorter_run():
     """A run of two periods from rest lists the metrics of both; its last period's are the record's, and its first

@@ -262,3 +262,45 @@ def test_verify_then_ship_an_optimum(tmp_path):
     assert gf.provenance["study"] == plan.name and gf.provenance["verification"]["grid"] == "coarse"
     assert gf.provenance["verification"]["objective"] == fine["objective"]
     assert gf.objective.value(gf.metrics) == best["objective"]
+
+
+def test_a_verification_after_a_solver_change_compares_the_neighbours_with_the_centre_on_the_new_solver(
+        tmp_path, monkeypatch):
+    """The search's results and a later verification may come from different solvers (the store serves a result
+    only to the solver that computed it). A new solver that raises every objective of the search grid by the same
+    factor, enough to lift each neighbour above the search's own value of the centre, leaves the local check's
+    verdict unchanged: the centre is evaluated again by the new solver and the neighbours are compared with that."""
+    from swimopt.optim import backends, store as store_module
+    from swimopt.optim.verify import verify_job
+
+    study = load_preset("testA").with_objective("efficiency")
+    study = replace_cycles(study, 2)
+    job_dir = tmp_path / "ws" / "testA-efficiency"
+    run_job(JobSpec(study=study, strategy="target", target_grid="surrogate", target_updates=30), job_dir)
+    before = verify_job(job_dir, grid="coarse", workers=1)
+    local = before["local"]
+    assert local["centre"] == before["search"]["objective"]  # the same solver: the search's own result
+    assert len(local["improving"]) < len(local["neighbours"])
+    factor = 1.01 * local["centre"] / min(n["objective"] for n in local["neighbours"])
+    assert factor > 1.0
+
+    inline_map = backends.InlineBackend.map
+
+    def scaled(self, tasks):
+        for i, record in inline_map(self, tasks):
+            yield i, {**record, "efficiency": factor * record["efficiency"]}
+
+    monkeypatch.setattr(backends.InlineBackend, "map", scaled)
+    monkeypatch.setattr(store_module, "solver_fingerprint", lambda: "a newer solver")
+    after = verify_job(job_dir, grid="coarse", workers=1)
+    assert after["search"]["objective"] == before["search"]["objective"]  # what the search saw
+    assert after["local"]["centre"] == pytest.approx(factor * local["centre"], rel=1e-12)
+    assert all(n["objective"] > before["search"]["objective"] for n in after["local"]["neighbours"])
+    assert after["local"]["improving"] == local["improving"]
+    assert after["local"]["local_optimum"] == local["local_optimum"]
+
+
+def replace_cycles(study, cycles):
+    from dataclasses import replace
+
+    return replace(study, case=replace(study.case, cycles=cycles))
