@@ -391,6 +391,7 @@ def _print_record(record: dict, body, gait) -> None:
           f"body: 2a = {list(body.major_axes)}")
     if record["status"] != "ok":
         print(f"status: {record['status']} ({record['reason']})")
+        _print_mach(record)
         return
     rows = [("speed U_t", record["speed"], "U_ref"), ("work W_tot", record["work"], ENERGY_UNIT),
             ("positive work", record["positive_work"], ENERGY_UNIT),
@@ -413,6 +414,13 @@ def _print_record(record: dict, body, gait) -> None:
                  if record["cycles"] < record["max_cycles"] else f"not periodic within {record['max_cycles']} "
                  f"periods (changes of {stop['tol']:g} or more in the last {stop['periods']})")
         print(f"  --until-periodic {stop['tol']:g}: {ended}")
+    _print_mach(record)
+
+
+def _print_mach(record: dict) -> None:
+    if record.get("mach_max") is not None:
+        print(f"  highest lattice Mach number of the fluid: {record['mach_max']:.3g} (a run stops above the grid's "
+              f"mach_limit, 0.3 in the presets)")
 
 
 def cmd_optimize(args: argparse.Namespace) -> int:

@@ -1,5 +1,6 @@
 """The command line as a user meets it: subcommands, JSON output, the optimise-export flow, clear errors."""
 import json
+import re
 import subprocess
 import sys
 
@@ -49,6 +50,8 @@ def test_fluid_evaluation_says_whether_the_run_reached_its_periodic_regime(capsy
     out = capsys.readouterr().out
     assert "change of the objective over the last period" in out and "not yet periodic" in out
     assert "2 periods from rest" in out and "--until-periodic 1: stopped when periodic, after 2 of 3 periods" in out
+    mach = float(re.search(r"highest lattice Mach number of the fluid: ([0-9.e-]+) ", out).group(1))
+    assert 0.0 < mach <= 0.3
 
 
 @pytest.mark.parametrize("args,needle", [
