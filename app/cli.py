@@ -315,7 +315,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         if gf.objective is not None and args.objective is None:
             study = study.with_objective(gf.objective.kind, args.w_target or gf.objective.w_target)
     if args.set:
-        body, gait = apply_values(body, gait, _parse_sets(args.set, body.n_links))
+        body, gait = _apply_sets(study, body, gait, _parse_sets(args.set, body.n_links))
     fidelity = args.fidelity or "surrogate"
     if fidelity == "surrogate":
         if args.cycles is not None or args.record or args.until_periodic is not None:
@@ -369,6 +369,24 @@ def _evaluate_fluid(args: argparse.Namespace, study: StudyConfig, fidelity: str,
     record["recording"] = {"path": args.record, "frames": recorder.frames, "bytes": size,
                            "bytes_per_cycle": size / max(args.record_last or record.get("cycles") or env.cycles, 1)}
     return record
+
+
+def _apply_sets(study: StudyConfig, body, gait, sets: dict[str, float]):
+    """--set values applied to (body, gait), then the preset's derived parameters recomputed from the result
+    (var3: L2 = 3 - L1 - L3 follows L1 and L3); a derived parameter cannot be set itself."""
+    derived = dict(study.derived)
+    for name, value in sets.items():
+        if name in derived:
+            raise ConfigError(f"--set {name}", value, f"is derived in preset {study.name} ({name} = {derived[name]}): "
+                              f"set the free parameters ({', '.join(study.names)}) instead")
+    body, gait = apply_values(body, gait, sets)
+    if derived:
+        values = study.values(study.design_of(body, gait))
+        body, gait = apply_values(body, gait, {name: values[name] for name in derived})
+    if not study.feasible_set().contains(study.design_of(body, gait)):
+        print(f"swimopt: note: this design lies outside preset {study.name}'s parameter ranges and constraints "
+              f"({', '.join(study.constraints) or 'none'}); it is evaluated all the same", file=sys.stderr)
+    return body, gait
 
 
 def _parse_sets(items: list[str], n_links: int) -> dict[str, float]:

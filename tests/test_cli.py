@@ -134,3 +134,27 @@ def test_bench_evaluate_reports_each_grid_with_shares_and_seconds_per_period():
     assert r["grid"] == "coarse" and r["status"] == "ok" and r["projected"]
     assert r["seconds_per_period"] == r["wall_s"] and r["projected_30_cycles_s"] == 30 * r["wall_s"]
     assert abs(sum(r["shares"].values()) - 1.0) < 1e-9 and all(v >= 0 for v in r["shares"].values())
+
+
+def test_setting_a_var3_length_recomputes_the_derived_one(capsys):
+    """var3's middle link follows the other two (L2 = 3 - L1 - L3): `--set L1 --set L3` evaluates the same swimmer
+    as the search's design vector does, its total length kept at 3; L2 itself cannot be set."""
+    from swimopt.optim.environments import make_environment
+    from swimopt.optim.study import load_preset
+
+    study = load_preset("var3")
+    assert main(["evaluate", "--preset", "var3", "--set", "L1=0.9", "--set", "L3=1.3", "--json"]) == 0
+    captured = capsys.readouterr()
+    record = json.loads(captured.out)
+    x = study.design_of(study.body, study.gait)
+    x[study.names.index("L1")], x[study.names.index("L3")] = 0.9, 1.3
+    body, gait = study.configs(x)
+    assert body.major_axes == pytest.approx((0.9, 0.8, 1.3))
+    expected = make_environment("surrogate", study.case, study.objective).evaluate([(body, gait)])[0]
+    assert record["efficiency"] == pytest.approx(expected["efficiency"], rel=1e-12)
+    assert record["speed"] == pytest.approx(expected["speed"], rel=1e-12)
+    assert "outside" not in captured.err
+    assert main(["evaluate", "--preset", "var3", "--set", "L2=1.2"]) == 2
+    assert "--set L2 = 1.2: is derived in preset var3 (L2 = 3 - L1 - L3)" in capsys.readouterr().err
+    assert main(["evaluate", "--preset", "var3", "--set", "L1=1.9", "--json"]) == 0  # L2 = 0.1
+    assert "lies outside preset var3's parameter ranges and constraints" in capsys.readouterr().err
