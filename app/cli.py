@@ -380,10 +380,11 @@ def _apply_sets(study: StudyConfig, body, gait, sets: dict[str, float]):
             raise ConfigError(f"--set {name}", value, f"is derived in preset {study.name} ({name} = {derived[name]}): "
                               f"set the free parameters ({', '.join(study.names)}) instead")
     body, gait = apply_values(body, gait, sets)
+    x = study.design_of(body, gait)
     if derived:
-        values = study.values(study.design_of(body, gait))
+        values = study.values(x)
         body, gait = apply_values(body, gait, {name: values[name] for name in derived})
-    if not study.feasible_set().contains(study.design_of(body, gait)):
+    if not study.feasible_set().contains(x):
         print(f"swimopt: note: this design lies outside preset {study.name}'s parameter ranges and constraints "
               f"({', '.join(study.constraints) or 'none'}); it is evaluated all the same", file=sys.stderr)
     return body, gait

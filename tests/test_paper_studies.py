@@ -270,11 +270,13 @@ def test_a_verification_after_a_solver_change_compares_the_neighbours_with_the_c
     only to the solver that computed it). A new solver that raises every objective of the search grid by the same
     factor, enough to lift each neighbour above the search's own value of the centre, leaves the local check's
     verdict unchanged: the centre is evaluated again by the new solver and the neighbours are compared with that."""
+    from dataclasses import replace
+
     from swimopt.optim import backends, store as store_module
     from swimopt.optim.verify import verify_job
 
     study = load_preset("testA").with_objective("efficiency")
-    study = replace_cycles(study, 2)
+    study = replace(study, case=replace(study.case, cycles=2))
     job_dir = tmp_path / "ws" / "testA-efficiency"
     run_job(JobSpec(study=study, strategy="target", target_grid="surrogate", target_updates=30), job_dir)
     before = verify_job(job_dir, grid="coarse", workers=1)
@@ -298,9 +300,3 @@ def test_a_verification_after_a_solver_change_compares_the_neighbours_with_the_c
     assert all(n["objective"] > before["search"]["objective"] for n in after["local"]["neighbours"])
     assert after["local"]["improving"] == local["improving"]
     assert after["local"]["local_optimum"] == local["local_optimum"]
-
-
-def replace_cycles(study, cycles):
-    from dataclasses import replace
-
-    return replace(study, case=replace(study.case, cycles=cycles))
