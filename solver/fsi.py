@@ -339,20 +339,27 @@ class LBMEnvironment:
         self.until_periodic = PeriodicStop.parse(until_periodic)  # None: always `cycles` periods
         self.ibm_iterations = ibm_iterations
         init_taichi(threads)
+        self._grid = None  # built by the first evaluation, `reset` for every next one
+
+    def _fresh_grid(self):
+        from swimopt.solver.lbm.grid import NestedGrid
+
+        if self._grid is None:
+            self._grid = NestedGrid(self.grid_config)
+        else:
+            self._grid.reset()
+        return self._grid
 
     def evaluate(self, batch: Sequence[tuple[BodyConfig, GaitConfig]]) -> list[dict]:
         return [self.evaluate_one(body, gait) for body, gait in batch]
 
     def evaluate_one(self, body: BodyConfig, gait: GaitConfig, on_frame=None, frames_per_cycle: int = 0) -> dict:
-        from swimopt.solver.lbm.grid import NestedGrid
-
         start = time.perf_counter()
         stop = self.until_periodic
         extra = {"cycles": self.cycles, "grid": self.fidelity, "max_cycles": self.cycles,
                  "until_periodic": None if stop is None else stop.to_dict()}
         try:
-            grid = NestedGrid(self.grid_config)
-            run = SwimmerRun(body, gait, grid, ibm_iterations=self.ibm_iterations, on_frame=on_frame,
+            run = SwimmerRun(body, gait, self._fresh_grid(), ibm_iterations=self.ibm_iterations, on_frame=on_frame,
                              frames_per_cycle=frames_per_cycle)
             result = run.run(self.cycles, None if stop is None else self._periodic(body, gait, stop))
         except ConfigError as err:

@@ -1,6 +1,7 @@
 """The coupled swimmer (LBM + IBM + Pinocchio) on a small two-level grid: short runs that check the coupling's
 physics — rest stays rest, a neutrally buoyant body is carried by a uniform stream, the momentum of fluid and body
 together is conserved while they exchange it, and the run is stable."""
+import json
 import math
 
 import numpy as np
@@ -146,6 +147,33 @@ def test_rearward_travelling_wave_swims_head_first_on_the_coarse_grid():
     # the fluid beside the body moves with its surface, faster than the centroid: U_t in lattice units (U_ref is
     # Ma c_s) bounds the highest lattice Mach number from below
     assert record["speed"] * 0.04 < record["mach_max"] <= 0.3
+
+
+def test_an_evaluation_gives_the_same_record_whatever_its_environment_evaluated_before():
+    """The fluid environment builds its grid once and resets it for every next evaluation (the kernels are
+    instantiated once per worker): a design evaluated again after another one, whose run moved the window, gets
+    the record of its first evaluation on the new grid, bit for bit."""
+    from swimopt.assets import GRIDS_DIR
+    from swimopt.solver.case import CaseConfig
+    from swimopt.solver.fsi import LBMEnvironment
+    from swimopt.solver.metrics import ObjectiveConfig
+
+    spec = {**json.loads((GRIDS_DIR / "coarse.json").read_text()), "window_threshold": 0.02}  # shifts in a period
+    env = LBMEnvironment(CaseConfig(), ObjectiveConfig(), grid=spec, cycles=1)
+    body = BodyConfig()
+    first = env.evaluate_one(body, GaitConfig((0.8, 0.6), (0.0, -math.pi / 2)))
+    grid = env._grid
+    assert grid.window.shifts > 0
+    other = env.evaluate_one(body, GaitConfig((0.5, 0.9), (0.0, -2.5)))
+    again = env.evaluate_one(body, GaitConfig((0.8, 0.6), (0.0, -math.pi / 2)))
+    assert env._grid is grid
+
+    def physics(record):
+        return {k: v for k, v in record.items() if k not in ("wall_s", "timers")}
+
+    assert first["status"] == other["status"] == "ok"
+    assert physics(other) != physics(first)
+    assert physics(again) == physics(first)
 
 
 def test_a_run_faster_than_the_grids_mach_limit_is_a_failed_evaluation_that_says_so():

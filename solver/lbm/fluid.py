@@ -172,6 +172,13 @@ class Fluid:
     def _has_post(self) -> bool:
         return self.post_collision is not None
 
+    def clear(self) -> None:
+        """Every field to zero and copy 0 current, as the level was allocated (`NestedGrid.reset`)."""
+        for field in (self._f, self.force_lu, self._rho, self._u, self._w, self._scan_part, self._scan_bad):
+            field.fill(0)
+        self._cur = 0
+        self.steps_done = 0
+
     def init_equilibrium(self, rho_lu=1.0, u_lu=(0.0, 0.0)) -> None:
         """Set the state to equilibrium: rho_lu scalar or (nx, ny); u_lu a pair or (nx, ny, 2).
 

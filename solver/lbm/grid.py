@@ -145,6 +145,18 @@ class NestedGrid:
             fl.init_equilibrium(rho, u_lu)
         self._after_init()
 
+    def reset(self) -> None:
+        """Back to the state of a new grid on the same config and far velocity: every field as allocated, the
+        window at its start, the uniform equilibrium at rest. Costs a few kernel launches where building the grid
+        again instantiates and compiles every kernel (seconds); the evaluation environment reuses its grid so."""
+        for fl in self.fluids:
+            fl.clear()
+        for c in self.couplings:
+            c.clear()
+        self.window = BodyWindow(self.layout[0].dx, self.config.window_threshold)
+        self._timers = None
+        self.init_equilibrium()
+
     def init_from(self, func) -> None:
         """Equilibrium of func(x, y) -> (rho, ux, uy) on every level (x, y: physical cell centres as (nx, ny)
         arrays, results broadcastable to them, case units)."""

@@ -154,6 +154,10 @@ class LevelCoupling:
 
     # ------------------------------------------------------------------ public stages
 
+    def clear(self) -> None:
+        """The coarse states kept between fills to zero, as allocated (`NestedGrid.reset`)."""
+        self._cs.fill(0)
+
     def fill_ring(self, weight_new: float, full: bool = True, reuse_old: bool = False) -> None:
         """Overwrite the fine buffer ring (current copy) from the coarse state at (1 - weight_new) t_old +
         weight_new t_new; t_new = the coarse level's current copy, t_old its other copy. `full=False` writes
