@@ -16,8 +16,8 @@ from typing import Any
 from swimopt.app.progress import ProgressReporter, duration
 from swimopt.optim.gaitfile import GaitFile
 from swimopt.optim.jobs import JobManager, run_job
-from swimopt.optim.paper_studies import (STUDIES, PaperStudy, compare, get_study, results_table, search_progress, ship,
-                                         study_names)
+from swimopt.optim.paper_studies import (STRATEGY_COMPARISONS, STUDIES, PaperStudy, compare, get_study, results_table,
+                                         search_progress, ship, strategy_comparison, study_names)
 from swimopt.optim.verify import verify_job
 from swimopt.optim.store import DB_NAME, Store
 from swimopt.solver.errors import ConfigError, check_int
@@ -32,7 +32,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "check its optimum (finer grid, periodic, local optimum); ship NAME: write the verified "
                         "optimum; results [NAME]: the optima found so far on each grid and the comparisons of the "
                         "parametric study (var3 and eq5 against ref3)")
-    p.add_argument("name", nargs="?", help=f"run, verify, ship, results: the study ({', '.join(study_names())})")
+    p.add_argument("name", nargs="?", help=f"run, verify, ship, results: the study ({', '.join(study_names())}), or "
+                   f"a comparison of strategies ({', '.join(s.name for s in STRATEGY_COMPARISONS)}: run, results)")
     p.add_argument("--workspace", default=DEFAULT_WORKSPACE,
                    help=f"workspace of the studies' searches (default {DEFAULT_WORKSPACE})")
     p.add_argument("--workers", type=int, help="run, verify: parallel fluid evaluations (default: the number of cores; "
@@ -68,11 +69,12 @@ def cmd_studies(args: argparse.Namespace) -> int:
 
 
 def study_rows(workspace: Path) -> list[dict[str, Any]]:
-    """Each study's plan, its shipped optimum (or None) and its search in `workspace` (or None)."""
+    """Each study's plan, its shipped optimum (or None) and its search in `workspace` (or None); then the same for
+    the strategy comparisons (never shipped)."""
     store = Store(workspace, readonly=True) if (workspace / DB_NAME).exists() else None
     try:
         return [{**s.to_dict(), "shipped": shipped(s), "search": search_progress(store, s) if store else None}
-                for s in STUDIES]
+                for s in STUDIES + STRATEGY_COMPARISONS]
     finally:
         if store is not None:
             store.close()
@@ -88,32 +90,36 @@ def shipped(study: PaperStudy) -> dict[str, Any] | None:
 
 
 def _describe(row: dict[str, Any]) -> str:
-    plan = (f"{row['strategy']}: surrogate -> {row['middle_grid']} -> {row['target_grid']}, verified at "
-            f"{row['verify_grid']}")
-    lines = [f"{row['name']:18s} {plan}"]
+    comparison = row["strategy"] != "chain"
+    if comparison:
+        plan = f"{row['strategy']}: surrogate -> {row['target_grid']}, a comparison with the chain (nothing ships)"
+    else:
+        plan = (f"{row['strategy']}: surrogate -> {row['middle_grid']} -> {row['target_grid']}, verified at "
+                f"{row['verify_grid']}")
+    lines = [f"{row['name']:19s} {plan}"]
     ship = row["shipped"]
     if ship is not None:
-        lines.append(f"{'':18s} shipped ({ship['path']}): objective {ship['objective']:.6g}")
-    else:
-        lines.append(f"{'':18s} no optimum shipped yet")
+        lines.append(f"{'':19s} shipped ({ship['path']}): objective {ship['objective']:.6g}")
+    elif not comparison:
+        lines.append(f"{'':19s} no optimum shipped yet")
     search = row["search"]
     if search is None:
-        lines.append(f"{'':18s} search: not started in this workspace (swimopt studies run {row['name']})")
+        lines.append(f"{'':19s} search: not started in this workspace (swimopt studies run {row['name']})")
     else:
         counts = ", ".join(f"{n} {f}" for f, n in search["evaluations"].items()) or "no"
         done = search["updates_per_fidelity"]
         updates = ", ".join(f"{done.get(f, 0)} of at most {n} on {f}" for f, n in search["update_budget"].items())
-        lines.append(f"{'':18s} search: {search['status']}, phase {search['phase']}")
-        lines.append(f"{'':18s}   updates: {updates}")
-        lines.append(f"{'':18s}   evaluations: {counts}")
+        lines.append(f"{'':19s} search: {search['status']}, phase {search['phase']}")
+        lines.append(f"{'':19s}   updates: {updates}")
+        lines.append(f"{'':19s}   evaluations: {counts}")
         spent = ", ".join(f"{duration(s)} on {f}" for f, s in search["compute_s"].items())
         if spent:
-            lines.append(f"{'':18s}   compute: {spent} (the evaluations' wall times, summed)")
+            lines.append(f"{'':19s}   compute: {spent} (the evaluations' wall times, summed)")
         for fidelity, best in search["best"].items():
             params = ", ".join(f"{k} = {v:.4f}" for k, v in best["params"].items())
-            lines.append(f"{'':18s}   best on {fidelity}: {best['objective']:.6g} at {params}")
+            lines.append(f"{'':19s}   best on {fidelity}: {best['objective']:.6g} at {params}")
         if search["error"]:
-            lines.append(f"{'':18s}   {search['error']}")
+            lines.append(f"{'':19s}   {search['error']}")
     return "\n".join(lines)
 
 
@@ -195,7 +201,19 @@ def study_results(workspace: Path, names: list[str]) -> dict[str, Any]:
                     comparisons.append({"study": f"{preset}-{objective}", "reference": f"{reference}-{objective}",
                                         "stage": row["stage"], "fidelity": row["fidelity"],
                                         "change_percent": compare(row, ref)})
-    return {"workspace": str(workspace), "tables": tables, "comparisons": comparisons}
+    strategies = []
+    if (workspace / DB_NAME).exists():
+        store = Store(workspace, readonly=True)
+        try:
+            for other in STRATEGY_COMPARISONS:
+                chain = get_study(f"{other.preset}-{other.objective}")
+                if {chain.name, other.name} & set(names):
+                    found = strategy_comparison(store, [chain, other])
+                    if found is not None:
+                        strategies.append({"study": chain.name, **found})
+        finally:
+            store.close()
+    return {"workspace": str(workspace), "tables": tables, "comparisons": comparisons, "strategies": strategies}
 
 
 def _results(args: argparse.Namespace) -> int:
@@ -222,6 +240,17 @@ def _results(args: argparse.Namespace) -> int:
         ch = c["change_percent"]
         print(f"  {c['study']} against {c['reference']}, {c['stage']} on {c['fidelity']}: "
               f"F_eta {ch['efficiency']:+.1f} %, U_t {ch['speed']:+.1f} %, W_tot {ch['work']:+.1f} %")
+    for c in out["strategies"]:
+        best_of_all = "none yet" if c["reference"] is None else f"{c['reference']:.6g}"
+        print(f"\nSearch strategies for {c['study']}: the best on {c['target_grid']} and where each search first "
+              f"reached {c['level']:.0%} of the best of all ({best_of_all}); fluid compute after the surrogate")
+        for name, search in c["searches"].items():
+            reached = search["reached"]
+            when = ("not reached" if reached is None else f"reached after {reached['target_evaluations']} "
+                    f"{c['target_grid']} evaluations and {duration(reached['compute_s'])} of fluid compute")
+            best = "-" if search["best"] is None else f"{search['best']:.6g}"
+            print(f"  {name} ({search['strategy']}): best {best} in {search['target_evaluations']} "
+                  f"{c['target_grid']} evaluations, {duration(search['compute_s'])} of fluid compute; {when}")
     return 0
 
 

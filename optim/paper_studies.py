@@ -5,12 +5,15 @@ A study's search is one job of a workspace (the job id is the study's name, e.g.
 run NAME` starts it or resumes it where it stopped, so a study that takes many sittings continues in each. Its
 optimum, once found in the fluid and verified, ships as `assets/studies/<name>.json` (a gait file with the search's
 provenance); `swimopt studies` lists the six with what is shipped and what the workspace holds.
+
+`STRATEGY_COMPARISONS` are searches of a study with another strategy, run only to measure the chain against it
+(`strategy_comparison`); they run and resume like the six, and nothing of them ships.
 """
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 from swimopt.assets import ASSETS_DIR
 from swimopt.optim.jobs.directory import best_by, export_gait, read_job_spec
@@ -18,7 +21,7 @@ from swimopt.optim.jobs.spec import JobSpec
 from swimopt.optim.store import Store
 from swimopt.optim.study import load_preset
 from swimopt.optim.verify import read_verification
-from swimopt.solver.errors import ConfigError
+from swimopt.solver.errors import ConfigError, check_number
 from swimopt.solver.metrics import STATUS_OK
 
 STUDIES_DIR = ASSETS_DIR / "studies"
@@ -43,7 +46,10 @@ class PaperStudy:
 
     @property
     def name(self) -> str:
-        return f"{self.preset}-{self.objective}"
+        """`<preset>-<objective>`; a search with another strategy than the chain (`STRATEGY_COMPARISONS`) has it
+        appended."""
+        base = f"{self.preset}-{self.objective}"
+        return base if self.strategy == "chain" else f"{base}-{self.strategy}"
 
     @property
     def shipped_path(self) -> Path:
@@ -52,6 +58,8 @@ class PaperStudy:
     @property
     def update_budget(self) -> dict[str, int]:
         """The most updates of each fidelity of the plan, in the order the search takes them."""
+        if self.strategy != "chain":
+            return {"surrogate": self.updates, self.target_grid: self.target_updates}
         return {"surrogate": self.updates, self.middle_grid: self.middle_updates, self.target_grid: self.target_updates}
 
     @property
@@ -82,15 +90,60 @@ STUDIES = tuple(PaperStudy(preset, objective) for preset in ("ref3", "eq5", "var
                 for objective in ("efficiency", "speed"))
 
 
+# searches that only compare strategies (docs/studies.md, "The chain against CTL"): ref3-efficiency by the two-level
+# CTL (surrogate, then `default`) with the chain's seed, so that its surrogate phase is the chain's (served by the
+# store), and a budget of 16 `default` updates (128 evaluations), about what the chain's fluid phases cost in all
+# (docs/studies.md). Nothing of these searches ships.
+STRATEGY_COMPARISONS = (PaperStudy("ref3", "efficiency", strategy="ctl", target_updates=16),)
+
+
 def study_names() -> list[str]:
+    """The six studies (the ones whose optima ship)."""
     return [s.name for s in STUDIES]
 
 
 def get_study(name: Any) -> PaperStudy:
-    for study in STUDIES:
+    """One of the six studies or of the strategy comparisons, by name."""
+    for study in STUDIES + STRATEGY_COMPARISONS:
         if study.name == name:
             return study
-    raise ConfigError("study", name, f"must be one of {', '.join(study_names())}")
+    names = study_names() + [s.name for s in STRATEGY_COMPARISONS]
+    raise ConfigError("study", name, f"must be one of {', '.join(names)}")
+
+
+def strategy_comparison(store: Store, studies: Sequence[PaperStudy], level: float = 0.99) -> dict[str, Any] | None:
+    """How searches of one study with different strategies spent the fluid solver, from their events in `store`:
+    per search, after its surrogate phase, the best objective on the target grid as it grew, against the number of
+    target-grid evaluations and against the fluid compute so far (the wall times of every evaluation after the
+    surrogate phase, summed: an evaluation served from the store counts with the time it took), and the first point
+    at which it reached `level` x the best target-grid objective any of the searches found (None: never). None
+    unless every search has started in the workspace."""
+    check_number("level", level, lo=0.0, hi=1.0, lo_open=True)
+    grids = {s.target_grid for s in studies}
+    if len(grids) != 1:
+        raise ConfigError("target_grid", sorted(grids), "must be the same for the searches compared")
+    if any(store.job(s.name) is None for s in studies):
+        return None
+    searches = {}
+    for study in studies:
+        curve, compute, n_target, best = [], 0.0, 0, None
+        for e in store.events(study.name):
+            if e["type"] != "evaluation" or e["phase"] == "source":
+                continue
+            compute += float(e["metrics"].get("wall_s") or 0.0)
+            if e["phase"] == "target":
+                n_target += 1
+                if e["objective"] is not None and (best is None or e["objective"] > best):
+                    best = e["objective"]
+                curve.append({"target_evaluations": n_target, "compute_s": compute, "best": best})
+        searches[study.name] = {"strategy": study.strategy, "curve": curve, "best": best,
+                                "target_evaluations": n_target, "compute_s": compute}
+    bests = [s["best"] for s in searches.values() if s["best"] is not None]
+    reference = max(bests) if bests else None
+    for search in searches.values():
+        search["reached"] = next((point for point in search["curve"] if reference is not None and point["best"]
+                                  is not None and point["best"] >= level * reference), None)
+    return {"target_grid": grids.pop(), "level": level, "reference": reference, "searches": searches}
 
 
 def search_progress(store: Store, study: PaperStudy) -> dict[str, Any] | None:
@@ -165,6 +218,9 @@ def ship(study: PaperStudy, workspace: str | Path, to_dir: str | Path | None = N
     best design on its target grid, with the search and the verification in its provenance. Refused (ConfigError
     naming what is missing) unless the search finished and its verification at `study.verify_grid` found the
     optimum periodic at both grids and a local optimum."""
+    if study in STRATEGY_COMPARISONS:
+        raise ConfigError("study", study.name, "is a comparison of search strategies, not one of the six studies: "
+                          "nothing of it ships")
     job_dir = Path(workspace) / study.name
     store_path = Path(workspace) / "swimopt.db"
     row = None

@@ -5,6 +5,7 @@ import os
 import shutil
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -14,7 +15,8 @@ from swimopt.app.cli import main
 from swimopt.assets import ASSETS_DIR
 from swimopt.optim.gaitfile import GaitFile
 from swimopt.optim.jobs import JobSpec, export_gait, read_history, run_job
-from swimopt.optim.paper_studies import STUDIES, STUDIES_DIR, PaperStudy, get_study
+from swimopt.optim.paper_studies import (STRATEGY_COMPARISONS, STUDIES, STUDIES_DIR, PaperStudy, get_study, ship,
+                                         strategy_comparison)
 from swimopt.optim.study import load_preset
 from swimopt.solver.errors import ConfigError
 
@@ -49,7 +51,7 @@ def test_studies_lists_the_searches_of_a_workspace(tmp_path, capsys):
     run_job(spec, tmp_path / "ref3-efficiency")
     assert main(["studies", "--workspace", str(tmp_path), "--json"]) == 0
     rows = {r["name"]: r for r in json.loads(capsys.readouterr().out)}
-    assert list(rows) == [s.name for s in STUDIES]
+    assert list(rows) == [s.name for s in STUDIES + STRATEGY_COMPARISONS]
     search = rows["ref3-efficiency"]["search"]
     evaluations = [e for e in read_history(tmp_path / "ref3-efficiency") if e["type"] == "evaluation"]
     assert search["status"] == "finished" and search["evaluations"] == {"surrogate": len(evaluations)}
@@ -97,6 +99,48 @@ def test_studies_run_in_the_background_is_a_job_of_the_workspace(tmp_path, monke
     assert row["status"] == "finished" and row["spec"]["strategy"] == "chain", row
     assert [e["phase"] for e in read_history(tmp_path / plan.name) if e["type"] == "phase"] == \
         ["source", "middle", "target"]
+
+
+def test_the_ctl_comparison_takes_the_chains_surrogate_phase_from_the_store_and_says_where_each_search_got(
+        tmp_path, monkeypatch, capsys):
+    """The strategy comparison of a study is the same search with CTL and the chain's seed: its surrogate phase is
+    the chain's, served by the store; the comparison counts each search's target evaluations and its compute after
+    the surrogate, and finds where each first came within 1 % of the best of both. Nothing of it ships."""
+    from swimopt.optim.store import Store
+
+    assert [s.name for s in STRATEGY_COMPARISONS] == ["ref3-efficiency-ctl"]
+    assert get_study("ref3-efficiency-ctl").job_spec().phases()[-1].fidelity == "default"
+    with pytest.raises(ConfigError, match="nothing of it ships"):
+        ship(STRATEGY_COMPARISONS[0], tmp_path)
+    chain = PaperStudy("testA", "efficiency", middle_grid="surrogate", target_grid="surrogate", updates=6,
+                       middle_updates=3, target_updates=3)
+    ctl = replace(chain, strategy="ctl", target_updates=5)
+    assert ctl.name == "testA-efficiency-ctl" and ctl.update_budget == {"surrogate": 5}  # one grid, one entry
+    for plan in (chain, ctl):
+        run_job(plan.job_spec(), tmp_path / plan.name)
+    history = {p.name: [e for e in read_history(tmp_path / p.name) if e["type"] == "evaluation"] for p in (chain, ctl)}
+    source = {name: [e["design"] for e in events if e["phase"] == "source"] for name, events in history.items()}
+    assert source[ctl.name] == source[chain.name]
+    assert all(e["metrics"]["cached"] for e in history[ctl.name] if e["phase"] == "source")
+
+    store = Store(tmp_path, readonly=True)
+    found = strategy_comparison(store, [chain, ctl])
+    store.close()
+    for name, events in history.items():
+        search, after = found["searches"][name], [e for e in events if e["phase"] != "source"]
+        target = [e["objective"] for e in after if e["phase"] == "target"]
+        assert search["target_evaluations"] == len(target) > 0 and search["best"] == max(target)
+        assert search["compute_s"] == pytest.approx(sum(e["metrics"]["wall_s"] for e in after))
+        assert [p["best"] for p in search["curve"]] == list(np.maximum.accumulate(target))
+        first = next(k for k, v in enumerate(np.maximum.accumulate(target)) if v >= 0.99 * found["reference"])
+        assert search["reached"] == search["curve"][first]
+    assert found["reference"] == max(s["best"] for s in found["searches"].values())
+
+    monkeypatch.setattr(studies_cli, "STRATEGY_COMPARISONS", (ctl,))
+    monkeypatch.setattr(studies_cli, "get_study", {p.name: p for p in (chain, ctl)}.__getitem__)
+    assert main(["studies", "results", ctl.name, "--workspace", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert f"Search strategies for {chain.name}" in text and f"{ctl.name} (ctl): best" in text
 
 
 def test_killing_a_studys_search_says_how_to_resume_it(tmp_path, capsys):
@@ -203,7 +247,6 @@ def test_verify_then_ship_an_optimum(tmp_path):
     """The verification end to end on a real fluid run: a surrogate search's best design re-evaluated on `coarse`
     (2 periods), its neighbours on the search grid, all through the store; shipping refuses an optimum that is not
     periodic and writes the gait file with the verification in its provenance once it passes."""
-    from dataclasses import replace
 
     from swimopt.optim.environments import make_environment
     from swimopt.optim.paper_studies import ship
@@ -270,7 +313,6 @@ def test_a_verification_after_a_solver_change_compares_the_neighbours_with_the_c
     only to the solver that computed it). A new solver that raises every objective of the search grid by the same
     factor, enough to lift each neighbour above the search's own value of the centre, leaves the local check's
     verdict unchanged: the centre is evaluated again by the new solver and the neighbours are compared with that."""
-    from dataclasses import replace
 
     from swimopt.optim import backends, store as store_module
     from swimopt.optim.verify import verify_job
