@@ -1,7 +1,6 @@
 """The coupled swimmer (LBM + IBM + Pinocchio) on a small two-level grid: short runs that check the coupling's
 physics — rest stays rest, a neutrally buoyant body is carried by a uniform stream, the momentum of fluid and body
 together is conserved while they exchange it, and the run is stable."""
-import json
 import math
 
 import numpy as np
@@ -153,12 +152,13 @@ def test_an_evaluation_gives_the_same_record_whatever_its_environment_evaluated_
     """The fluid environment builds its grid once and resets it for every next evaluation (the kernels are
     instantiated once per worker): a design evaluated again after another one, whose run moved the window, gets
     the record of its first evaluation on the new grid, bit for bit."""
-    from swimopt.assets import GRIDS_DIR
     from swimopt.solver.case import CaseConfig
     from swimopt.solver.fsi import LBMEnvironment
+    from swimopt.solver.lbm.gridconfig import GridConfig
     from swimopt.solver.metrics import ObjectiveConfig
 
-    spec = {**json.loads((GRIDS_DIR / "coarse.json").read_text()), "window_threshold": 0.02}  # shifts in a period
+    spec = GridConfig(levels=TWO_LEVELS, finest_dx=0.04, mach=0.04, window_threshold=0.02,  # shifts in a period
+                      window_anchor=(0.0, 0.0), name="test").to_dict()
     env = LBMEnvironment(CaseConfig(), ObjectiveConfig(), grid=spec, cycles=1)
     body = BodyConfig()
     first = env.evaluate_one(body, GaitConfig((0.8, 0.6), (0.0, -math.pi / 2)))
