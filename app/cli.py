@@ -38,7 +38,7 @@ from swimopt.optim.environments import fidelities, make_environment
 from swimopt.optim.gaitfile import GaitFile
 from swimopt.optim.jobs import (STRATEGIES, JobManager, JobSpec, Reporters, export_gait, read_job_spec, run_job,
                         workspace_of)
-from swimopt.optim.paper_studies import STRATEGY_COMPARISONS, get_study, study_names
+from swimopt.optim.paper_studies import get_study, search_names, study_names
 from swimopt.optim.study import StudyConfig, apply_values, check_parameter_name, load_preset, preset_names
 from swimopt.solver.case import ENERGY_UNIT
 from swimopt.solver.errors import ConfigError, check_int, check_number
@@ -538,7 +538,7 @@ def cmd_kill(args: argparse.Namespace) -> int:
         print(f"job {args.job} is not running ({info.status})")
         return 1
     manager.cancel(args.job)
-    if args.job in study_names() + [s.name for s in STRATEGY_COMPARISONS]:  # a study's search: resumed by name
+    if args.job in search_names():  # a study's search: resumed by name
         again = f"swimopt studies run {args.job} --workspace {args.workspace}"
     else:
         again = f"swimopt optimize --out {info.out_dir} --resume"

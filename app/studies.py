@@ -185,10 +185,16 @@ def study_results(workspace: Path, names: list[str]) -> dict[str, Any]:
     """Per study its results table (`optim.paper_studies.results_table`), and the comparisons var3 / eq5 against
     ref3 for each objective on every grid both searches reached."""
     tables: dict[str, list[dict]] = {n: [] for n in names}
+    strategies = []
     if (workspace / DB_NAME).exists():
         store = Store(workspace, readonly=True)
         try:
             tables = {n: results_table(store, get_study(n), workspace) for n in names}
+            for other in STRATEGY_COMPARISONS:
+                chain = get_study(f"{other.preset}-{other.objective}")
+                found = strategy_comparison(store, [chain, other]) if {chain.name, other.name} & set(names) else None
+                if found is not None:
+                    strategies.append({"study": chain.name, **found})
         finally:
             store.close()
     comparisons = []
@@ -201,18 +207,6 @@ def study_results(workspace: Path, names: list[str]) -> dict[str, Any]:
                     comparisons.append({"study": f"{preset}-{objective}", "reference": f"{reference}-{objective}",
                                         "stage": row["stage"], "fidelity": row["fidelity"],
                                         "change_percent": compare(row, ref)})
-    strategies = []
-    if (workspace / DB_NAME).exists():
-        store = Store(workspace, readonly=True)
-        try:
-            for other in STRATEGY_COMPARISONS:
-                chain = get_study(f"{other.preset}-{other.objective}")
-                if {chain.name, other.name} & set(names):
-                    found = strategy_comparison(store, [chain, other])
-                    if found is not None:
-                        strategies.append({"study": chain.name, **found})
-        finally:
-            store.close()
     return {"workspace": str(workspace), "tables": tables, "comparisons": comparisons, "strategies": strategies}
 
 

@@ -102,13 +102,17 @@ def study_names() -> list[str]:
     return [s.name for s in STUDIES]
 
 
+def search_names() -> list[str]:
+    """Every search `swimopt studies run` knows: the six studies, then the strategy comparisons."""
+    return [s.name for s in STUDIES + STRATEGY_COMPARISONS]
+
+
 def get_study(name: Any) -> PaperStudy:
     """One of the six studies or of the strategy comparisons, by name."""
     for study in STUDIES + STRATEGY_COMPARISONS:
         if study.name == name:
             return study
-    names = study_names() + [s.name for s in STRATEGY_COMPARISONS]
-    raise ConfigError("study", name, f"must be one of {', '.join(names)}")
+    raise ConfigError("study", name, f"must be one of {', '.join(search_names())}")
 
 
 def strategy_comparison(store: Store, studies: Sequence[PaperStudy], level: float = 0.99) -> dict[str, Any] | None:
@@ -141,8 +145,9 @@ def strategy_comparison(store: Store, studies: Sequence[PaperStudy], level: floa
     bests = [s["best"] for s in searches.values() if s["best"] is not None]
     reference = max(bests) if bests else None
     for search in searches.values():
-        search["reached"] = next((point for point in search["curve"] if reference is not None and point["best"]
-                                  is not None and point["best"] >= level * reference), None)
+        reached = [] if reference is None else [p for p in search["curve"]
+                                                if p["best"] is not None and p["best"] >= level * reference]
+        search["reached"] = reached[0] if reached else None
     return {"target_grid": grids.pop(), "level": level, "reference": reference, "searches": searches}
 
 
