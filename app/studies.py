@@ -85,7 +85,11 @@ def shipped(study: PaperStudy) -> dict[str, Any] | None:
     if not study.shipped_path.exists():
         return None
     gf = GaitFile.read(study.shipped_path)
+    verification = gf.provenance.get("verification")
+    verified = {"grid": verification["grid"], "objective": verification["objective"]} if verification else None
     return {"path": study.shipped_path.name, "objective": gf.objective.value(gf.metrics) if gf.objective else None,
+            "grid": gf.provenance.get("grid"), "verified": verified,
+            "recording": study.recording_path.name if study.recording_path.exists() else None,
             "metrics": dict(gf.metrics), "provenance": dict(gf.provenance)}
 
 
@@ -99,7 +103,11 @@ def _describe(row: dict[str, Any]) -> str:
     lines = [f"{row['name']:19s} {plan}"]
     ship = row["shipped"]
     if ship is not None:
-        lines.append(f"{'':19s} shipped ({ship['path']}): objective {ship['objective']:.6g}")
+        where = f" on {ship['grid']}" if ship["grid"] else ""
+        if ship["verified"] is not None:
+            where += f", {ship['verified']['objective']:.6g} on {ship['verified']['grid']}"
+        recording = f"; recording {ship['recording']}" if ship["recording"] else ""
+        lines.append(f"{'':19s} shipped ({ship['path']}): objective {ship['objective']:.6g}{where}{recording}")
     elif not comparison:
         lines.append(f"{'':19s} no optimum shipped yet")
     search = row["search"]
@@ -245,6 +253,16 @@ def _results(args: argparse.Namespace) -> int:
             best = "-" if search["best"] is None else f"{search['best']:.6g}"
             print(f"  {name} ({search['strategy']}): best {best} in {search['target_evaluations']} "
                   f"{c['target_grid']} evaluations, {duration(search['compute_s'])} of fluid compute; {when}")
+        verdict = c["verdict"]
+        if verdict is None:
+            print("  undecided: no search has reached it yet")
+        elif verdict["decided"]:
+            print(f"  decided: {verdict['faster']} got there with the least fluid compute "
+                  f"({duration(verdict['compute_s'])}); the other searches reached it later or have spent more "
+                  f"without reaching it")
+        else:
+            print(f"  undecided: {', '.join(verdict['pending'])} has not reached it with less than the "
+                  f"{duration(verdict['compute_s'])} {verdict['faster']} needed: run it on")
     return 0
 
 

@@ -120,8 +120,8 @@ def strategy_comparison(store: Store, studies: Sequence[PaperStudy], level: floa
     per search, after its surrogate phase, the best objective on the target grid as it grew, against the number of
     target-grid evaluations and against the fluid compute so far (the wall times of every evaluation after the
     surrogate phase, summed: an evaluation served from the store counts with the time it took), and the first point
-    at which it reached `level` x the best target-grid objective any of the searches found (None: never). None
-    unless every search has started in the workspace."""
+    at which it reached `level` x the best target-grid objective any of the searches found (None: never); and the
+    `verdict` (`strategy_verdict`). None unless every search has started in the workspace."""
     check_number("level", level, lo=0.0, hi=1.0, lo_open=True)
     grids = {s.target_grid for s in studies}
     if len(grids) != 1:
@@ -148,7 +148,22 @@ def strategy_comparison(store: Store, studies: Sequence[PaperStudy], level: floa
         reached = [] if reference is None else [p for p in search["curve"]
                                                 if p["best"] is not None and p["best"] >= level * reference]
         search["reached"] = reached[0] if reached else None
-    return {"target_grid": grids.pop(), "level": level, "reference": reference, "searches": searches}
+    return {"target_grid": grids.pop(), "level": level, "reference": reference, "searches": searches,
+            "verdict": strategy_verdict(searches)}
+
+
+def strategy_verdict(searches: dict[str, dict]) -> dict[str, Any] | None:
+    """Which search reached the level with the least fluid compute (`faster`, None while none has), and whether
+    that is `decided`: every other search either reached it with more compute or has already spent more without
+    reaching it (so it cannot do better however long it runs); a search still below that compute and not there
+    yet is `pending`, and the comparison goes on."""
+    reached = {name: s["reached"]["compute_s"] for name, s in searches.items() if s["reached"] is not None}
+    if not reached:
+        return None
+    faster = min(reached, key=reached.get)
+    pending = [name for name, s in searches.items()
+               if s["reached"] is None and s["compute_s"] <= reached[faster]]
+    return {"faster": faster, "compute_s": reached[faster], "decided": not pending, "pending": pending}
 
 
 def search_progress(store: Store, study: PaperStudy) -> dict[str, Any] | None:

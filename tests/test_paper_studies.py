@@ -16,7 +16,7 @@ from swimopt.assets import ASSETS_DIR
 from swimopt.optim.gaitfile import GaitFile
 from swimopt.optim.jobs import JobSpec, export_gait, read_history, run_job
 from swimopt.optim.paper_studies import (STRATEGY_COMPARISONS, STUDIES, STUDIES_DIR, PaperStudy, get_study, ship,
-                                         strategy_comparison)
+                                         strategy_comparison, strategy_verdict)
 from swimopt.optim.study import load_preset
 from swimopt.solver.errors import ConfigError
 
@@ -135,12 +135,28 @@ def test_the_ctl_comparison_takes_the_chains_surrogate_phase_from_the_store_and_
         first = next(k for k, v in enumerate(np.maximum.accumulate(target)) if v >= 0.99 * found["reference"])
         assert search["reached"] == search["curve"][first]
     assert found["reference"] == max(s["best"] for s in found["searches"].values())
+    assert found["verdict"] == strategy_verdict(found["searches"]) and found["verdict"]["faster"] in history
 
     monkeypatch.setattr(studies_cli, "STRATEGY_COMPARISONS", (ctl,))
     monkeypatch.setattr(studies_cli, "get_study", {p.name: p for p in (chain, ctl)}.__getitem__)
     assert main(["studies", "results", ctl.name, "--workspace", str(tmp_path)]) == 0
     text = capsys.readouterr().out
     assert f"Search strategies for {chain.name}" in text and f"{ctl.name} (ctl): best" in text
+    assert "decided: " in text or "undecided: " in text
+
+
+def test_a_strategy_comparison_is_decided_once_no_search_can_reach_the_level_with_less_compute():
+    """The faster search is the one that reached the level with the least compute; the verdict waits while
+    another search has not reached it but has spent less than that (it could still get there sooner)."""
+    def search(compute_s, reached_at=None):
+        return {"compute_s": compute_s, "reached": None if reached_at is None else {"compute_s": reached_at}}
+
+    assert strategy_verdict({"chain": search(5.0), "ctl": search(3.0)}) is None
+    assert strategy_verdict({"chain": search(20.0, 10.0), "ctl": search(6.0)}) == \
+        {"faster": "chain", "compute_s": 10.0, "decided": False, "pending": ["ctl"]}
+    assert strategy_verdict({"chain": search(20.0, 10.0), "ctl": search(10.5)})["decided"]
+    assert strategy_verdict({"chain": search(20.0, 10.0), "ctl": search(9.0, 8.0)}) == \
+        {"faster": "ctl", "compute_s": 8.0, "decided": True, "pending": []}
 
 
 def test_killing_a_studys_search_says_how_to_resume_it(tmp_path, capsys):
@@ -187,12 +203,19 @@ def test_a_shipped_study_replays_on_the_surrogate(tmp_path):
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
-def test_every_shipped_study_file_is_a_valid_gait_that_replays_on_the_surrogate(path, capsys):
+def test_every_shipped_study_file_is_a_valid_gait_that_replays_on_the_surrogate(path, tmp_path, capsys):
     study = get_study(path.stem)  # the file is named after its study
     gf = GaitFile.read(path)  # the gait schema, then the physics
     assert gf.objective.kind == study.objective and gf.provenance["preset"] == study.preset
+    verification = gf.provenance["verification"]  # shipped only verified: periodic on both grids, a local optimum
+    assert verification["grid"] == study.verify_grid and gf.provenance["grid"] == study.target_grid
+    assert all(change < 0.01 for change in verification["last_change"].values())
+    assert verification["objective"] == gf.objective.value(verification["metrics"])
     assert main(["evaluate", "--study", study.name, "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["status"] == "ok"
+    assert main(["studies", "--workspace", str(tmp_path)]) == 0  # listed with both grids' objectives
+    assert (f"shipped ({path.name}): objective {gf.objective.value(gf.metrics):.6g} on {study.target_grid}, "
+            f"{verification['objective']:.6g} on {study.verify_grid}") in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("path", RECORDINGS, ids=[p.stem for p in RECORDINGS])

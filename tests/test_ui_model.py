@@ -9,6 +9,7 @@ from swimopt.app.ui_model import (SCRATCH, check_constraints, error_slot, form_w
                           preset_form, preview, resize_form, scratch_form, slider_range, source_options, study_dict,
                           validate_form)
 from swimopt.optim.constraints import inspect_constraints
+from swimopt.optim.paper_studies import STUDIES_DIR
 from swimopt.optim.study import StudyConfig, load_preset, preset_names
 from swimopt.solver.body import BodyConfig
 from swimopt.solver.gait import GaitConfig
@@ -27,8 +28,10 @@ def test_preset_form_rebuilds_the_preset(name):
     assert v.study.objective == study.objective
 
 
-def test_sources_are_the_presets_and_scratch():
-    assert source_options() == preset_names() + [SCRATCH]
+def test_sources_are_the_presets_the_shipped_optima_and_scratch():
+    options, presets = source_options(), preset_names()
+    assert options[:len(presets)] == presets and options[-1] == SCRATCH
+    assert sorted(options[len(presets):-1]) == sorted(f"optimum: {path.stem}" for path in STUDIES_DIR.glob("*.json"))
     assert set(preset_names()) >= {"ref3", "var3", "eq5", "testA"}
 
 

@@ -6,10 +6,10 @@ For every study with a search in the workspace: `<name>-convergence.png`, one pa
 (surrogate, coarse, default): the objective of every evaluation against the fluid (or surrogate) evaluation count,
 each update's mean and the best so far; failed evaluations are marked apart at the bottom of the panel; and
 `<name>-joint-power.png`, the power of each hinge and P_tot over the last period of the best design on each fluid grid
-(from the evaluation's record, in 1/2 rho U_ref^2 (2a)^2 per period T: the area under P_tot is W_tot). Prints the rows
-of the progress table (evaluations per fidelity, best so far on each).
+and of the optimum verified on `paper` (from the evaluation's record, in 1/2 rho U_ref^2 (2a)^2 per period T: the
+area under P_tot is W_tot). Prints the rows of the progress table (evaluations per fidelity, best so far on each).
 
-    python docs/studies/figures.py --snapshots default [--cycles 30] [--threads 1]
+    python docs/studies/figures.py --snapshots default [--cycles 30] [--threads 1] [--study ref3-efficiency]
 
 also draws `<name>-vorticity-<grid>.png`: the vorticity around the best design of the search on that grid and around
 the surrogate's best design, each swimming `--cycles` periods from rest in the fluid on that grid, at the middle and
@@ -35,6 +35,7 @@ from swimopt.optim.jobs.directory import best_by  # noqa: E402
 from swimopt.optim.paper_studies import STUDIES, search_progress  # noqa: E402
 from swimopt.optim.store import DB_NAME, Store  # noqa: E402
 from swimopt.optim.study import load_preset  # noqa: E402
+from swimopt.optim.verify import read_verification  # noqa: E402
 
 OBJECTIVE_LABEL = {"efficiency": "F_eta = E_k / W_tot", "speed": "F_U (W_target = 24)"}
 
@@ -72,18 +73,21 @@ def convergence_figure(name: str, objective: str, events: list[dict], path: Path
     return path
 
 
-def joint_power_figure(study, events: list[dict], path: Path) -> Path | None:
-    """Hinge powers tau_i dq_i/dt and P_tot over the last period of the best design on each fluid grid."""
-    best = {f: e for f, e in best_by(events, "fidelity").items()
-            if f != "surrogate" and e["metrics"].get("joint_power")}
-    if not best:
+def joint_power_figure(study, events: list[dict], path: Path, verification: dict | None = None) -> Path | None:
+    """Hinge powers tau_i dq_i/dt and P_tot over the last period of the best design on each fluid grid, and of the
+    optimum re-evaluated on the verification's grid (`verification`: the study's verification.json)."""
+    panels = [(f"{f}: evaluation {e['id']}", e["design"], e["params"], e["metrics"])
+              for f, e in best_by(events, "fidelity").items() if f != "surrogate" and e["metrics"].get("joint_power")]
+    if verification and verification["verify"]["metrics"].get("joint_power"):
+        panels.append((f"{verification['verify']['grid']}: the {verification['search']['grid']} optimum verified",
+                       verification["design"], verification["params"], verification["verify"]["metrics"]))
+    if not panels:
         return None
     config = load_preset(study.preset).with_objective(study.objective)
-    fig, axes = plt.subplots(1, len(best), figsize=(4.6 * len(best), 3.4), constrained_layout=True, squeeze=False,
-                             sharey=True)
-    for ax, (fidelity, event) in zip(axes[0], best.items()):
-        _, gait = config.configs(event["design"])
-        m = event["metrics"]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 3.4), constrained_layout=True,
+                             squeeze=False, sharey=True)
+    for ax, (title, design, params, m) in zip(axes[0], panels):
+        _, gait = config.configs(design)
         t = np.asarray(m["times"], float)
         phase = (t - t[0]) / gait.period
         scale = gait.period / config.case.energy_unit  # power in 1/2 rho U_ref^2 (2a)^2 per period
@@ -92,8 +96,8 @@ def joint_power_figure(study, events: list[dict], path: Path) -> Path | None:
             ax.plot(phase, power[:, i], linewidth=1.2, label=f"hinge {i + 1}")
         ax.plot(phase, power.sum(1), color="k", linewidth=1.8, label="P_tot")
         ax.axhline(0.0, color="0.6", linewidth=0.8)
-        params = ", ".join(f"{k} = {v:.3f}" for k, v in event["params"].items())
-        ax.set(title=f"{fidelity}: evaluation {event['id']}\n{params}", xlabel="t / T over the last period",
+        params = ", ".join(f"{k} = {v:.3f}" for k, v in params.items())
+        ax.set(title=f"{title}\n{params}", xlabel="t / T over the last period",
                ylabel="power (1/2 rho U_ref^2 (2a)^2 per T)")
         ax.text(0.02, 0.03, f"W_tot = {m['work']:.3g}, W+ = {m['positive_work']:.3g}, W- = {m['negative_work']:.3g}",
                 transform=ax.transAxes, fontsize=8)
@@ -173,6 +177,8 @@ def main() -> None:
     parser.add_argument("--snapshots", metavar="GRID", help="also the vorticity snapshots on this fluid grid")
     parser.add_argument("--cycles", type=int, default=30, help="periods from rest of the snapshot runs (default 30)")
     parser.add_argument("--threads", type=int, help="threads of the snapshot runs (default all cores)")
+    parser.add_argument("--study", action="append", choices=[s.name for s in STUDIES],
+                        help="only this study (repeatable; default every study with a search in the workspace)")
     args = parser.parse_args()
     workspace = Path(args.workspace)
     if not (workspace / DB_NAME).exists():
@@ -181,17 +187,27 @@ def main() -> None:
     day = _dt.date.today().isoformat()
     try:
         for study in STUDIES:
+            if args.study and study.name not in args.study:
+                continue
             progress = search_progress(store, study)
             if progress is None:
                 continue
             events = store.events(study.name)
             figure = convergence_figure(study.name, study.objective, events,
                                         Path(args.out) / f"{study.name}-convergence.png")
-            power = joint_power_figure(study, events, Path(args.out) / f"{study.name}-joint-power.png")
-            counts = " / ".join(str(progress["evaluations"].get(f, 0)) for f in ("surrogate", study.middle_grid,
-                                                                                  study.target_grid, study.verify_grid))
+            verification = read_verification(workspace / study.name)
+            power = joint_power_figure(study, events, Path(args.out) / f"{study.name}-joint-power.png", verification)
+            counts = progress["evaluations"]
+            if verification:  # the optimum once on the verification's grid, outside the search's own evaluations
+                grid = verification["verify"]["grid"]
+                counts = {**counts, grid: counts.get(grid, 0) + 1}
+            counts = " / ".join(str(counts.get(f, 0)) for f in ("surrogate", study.middle_grid, study.target_grid,
+                                                               study.verify_grid))
             best = "; ".join(f"{f} {b['objective']:.4g} at " + ", ".join(f"{k} = {v:.3f}" for k, v in b["params"].items())
                              for f, b in progress["best"].items())
+            if verification:
+                best += (f"; {verification['verify']['grid']} {verification['verify']['objective']:.4g} "
+                         f"(the {verification['search']['grid']} optimum verified)")
             print(f"| {day} | `{study.name}` ({progress['status']}, phase {progress['phase']}) | {counts} | {best} |")
             snapshots = None
             if args.snapshots:
