@@ -197,12 +197,12 @@ def main() -> None:
                                         Path(args.out) / f"{study.name}-convergence.png")
             verification = read_verification(workspace / study.name)
             power = joint_power_figure(study, events, Path(args.out) / f"{study.name}-joint-power.png", verification)
-            counts = progress["evaluations"]
+            done = dict(progress["evaluations"])
             if verification:  # the optimum once on the verification's grid, outside the search's own evaluations
                 grid = verification["verify"]["grid"]
-                counts = {**counts, grid: counts.get(grid, 0) + 1}
-            counts = " / ".join(str(counts.get(f, 0)) for f in ("surrogate", study.middle_grid, study.target_grid,
-                                                               study.verify_grid))
+                done[grid] = done.get(grid, 0) + 1
+            counts = " / ".join(str(done.get(f, 0)) for f in ("surrogate", study.middle_grid, study.target_grid,
+                                                             study.verify_grid))
             best = "; ".join(f"{f} {b['objective']:.4g} at " + ", ".join(f"{k} = {v:.3f}" for k, v in b["params"].items())
                              for f, b in progress["best"].items())
             if verification:
