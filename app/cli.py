@@ -111,6 +111,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"budget of policy updates on the source task (default {JobSpec.updates})")
     p.add_argument("--target-updates", type=int, default=JobSpec.target_updates,
                    help=f"budget of updates on the target task (default {JobSpec.target_updates})")
+    p.add_argument("--target-patience", type=int,
+                   help="end the target task once its best has not risen by more than --target-min-gain over this "
+                        "many updates (default: it runs its budget)")
+    p.add_argument("--target-min-gain", type=float, default=JobSpec.target_min_gain,
+                   help=f"with --target-patience: the relative gain that counts as a rise "
+                        f"(default {JobSpec.target_min_gain})")
     p.add_argument("--middle-grid", default=JobSpec.middle_grid,
                    help=f"chain: the fluid grid between the surrogate and --target-grid (default {JobSpec.middle_grid})")
     p.add_argument("--middle-updates", type=int, default=JobSpec.middle_updates,
@@ -504,7 +510,8 @@ def _job_spec(args: argparse.Namespace) -> JobSpec:
                           "task runs the fluid solver")
     return JobSpec(study=study, strategy=strategy or "source", target_grid=target, alpha_c=args.alpha_c,
                    population=args.population, seed=args.seed, updates=args.updates,
-                   target_updates=args.target_updates, middle_grid=args.middle_grid,
+                   target_updates=args.target_updates, target_patience=args.target_patience,
+                   target_min_gain=args.target_min_gain, middle_grid=args.middle_grid,
                    middle_updates=args.middle_updates, record_frames=not args.no_frames, backend=args.backend,
                    address=args.address, workers=args.workers, eval_timeout_s=args.timeout, until_periodic=_until_periodic(args))
 

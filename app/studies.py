@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
 from swimopt.app.progress import ProgressReporter, duration
 from swimopt.optim.gaitfile import GaitFile
 from swimopt.optim.jobs import JobManager, run_job
+from swimopt.optim.jobs.spec import JobSpec, plan_changes
 from swimopt.optim.paper_studies import (STRATEGY_COMPARISONS, STUDIES, PaperStudy, compare, get_study, results_table,
                                          search_progress, ship, strategy_comparison, study_names)
 from swimopt.optim.verify import verify_job
@@ -42,6 +44,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="verify: the step of each free parameter, as a fraction of its range (default 0.05)")
     p.add_argument("--to", help="ship: the folder to write <name>.json to (default: the installed assets/studies)")
     p.add_argument("--background", action="store_true", help="run: run the search in a background process")
+    p.add_argument("--restart", action="store_true",
+                   help="run: start the search again with the current plan (after the plan changed); every "
+                        "evaluation the workspace holds is served from it, not computed again")
     p.add_argument("--json", action="store_true", help="list, results: print JSON")
     p.set_defaults(handler=cmd_studies)
 
@@ -160,24 +165,31 @@ def _run(args: argparse.Namespace) -> int:
     workers = None if args.workers is None else check_int("--workers", args.workers, lo=1, hi=4096)
     workspace = Path(args.workspace)
     out = workspace / study.name
-    exists = _has_job(workspace, study.name)
-    if exists and workers is not None:  # the pool's size changes no result: a resumed search may take other cores
+    exists = _has_job(workspace, study.name) and not args.restart
+    if exists:
         store = Store(workspace)
         try:
             spec = store.job(study.name)["spec"]
-            store.update_job(study.name, spec=json.dumps({**spec, "workers": workers}))
+            changed = plan_changes(JobSpec.from_dict(spec), study.job_spec())
+            if workers is not None:  # the pool's size changes no result: a resumed search may take other cores
+                store.update_job(study.name, spec=json.dumps({**spec, "workers": workers}))
         finally:
             store.close()
+        if changed:
+            print(f"{study.name}'s search began with another plan ({', '.join(changed)} differ) and resumes with its "
+                  f"own; swimopt studies run {study.name} --restart runs the current plan, served by the store "
+                  "where the two agree", file=sys.stderr)
     if args.background:
         manager = JobManager(workspace)
         if exists:
             manager.resume(study.name)
         else:
-            manager.start(study.job_spec(workers), study.name)
+            manager.start(study.job_spec(workers), study.name, overwrite=args.restart)
         print(f"study {study.name} running in the background; follow it with: swimopt studies --workspace {workspace}")
         return 0
     with ProgressReporter(label=study.name) as progress:
-        result = run_job(None if exists else study.job_spec(workers), out, progress, resume=exists)
+        result = run_job(None if exists else study.job_spec(workers), out, progress, resume=exists,
+                         overwrite=args.restart)
     print(f"{result.status}: {', '.join(f'{n} {f}' for f, n in result.evaluations.items())} evaluations; "
           f"swimopt studies --workspace {workspace} shows the best on each fidelity")
     return 0 if result.status == "finished" else 1
@@ -253,17 +265,25 @@ def _results(args: argparse.Namespace) -> int:
             best = "-" if search["best"] is None else f"{search['best']:.6g}"
             print(f"  {name} ({search['strategy']}): best {best} in {search['target_evaluations']} "
                   f"{c['target_grid']} evaluations, {duration(search['compute_s'])} of fluid compute; {when}")
-        verdict = c["verdict"]
-        if verdict is None:
-            print("  undecided: no search has reached it yet")
-        elif verdict["decided"]:
-            print(f"  decided: {verdict['faster']} got there with the least fluid compute "
-                  f"({duration(verdict['compute_s'])}); the other searches reached it later or have spent more "
-                  f"without reaching it")
-        else:
-            print(f"  undecided: {', '.join(verdict['pending'])} has not reached it with less than the "
-                  f"{duration(verdict['compute_s'])} {verdict['faster']} needed: run it on")
+        for measure, verdict in c["verdict"].items():
+            print(f"  by {MEASURE_WORDS[measure]}: {_verdict_text(verdict, measure, c['target_grid'])}")
     return 0
+
+
+MEASURE_WORDS = {"target_evaluations": "target-grid evaluations", "compute_s": "fluid compute"}
+
+
+def _verdict_text(verdict: dict | None, measure: str, grid: str) -> str:
+    """One strategy verdict (`paper_studies.strategy_verdict`) in words."""
+    if verdict is None:
+        return "undecided: no search has reached it yet"
+    spent = (duration(verdict[measure]) + " of fluid compute" if measure == "compute_s"
+             else f"{verdict[measure]} {grid} evaluations")
+    if verdict["decided"]:
+        return (f"decided: {verdict['faster']} got there with the least ({spent}); the other searches reached it "
+                f"later or have spent more without reaching it")
+    return f"undecided: {', '.join(verdict['pending'])} has not reached it with less than the {spent} " \
+           f"{verdict['faster']} needed: run it on"
 
 
 def _has_job(workspace: Path, job_id: str) -> bool:

@@ -42,6 +42,8 @@ class PaperStudy:
     updates: int = 200  # source (surrogate) budget; the phase ends once alpha < alpha_c
     middle_updates: int = 20  # budget on middle_grid
     target_updates: int = 10  # budget on target_grid
+    target_patience: int | None = 3  # the target phase ends once its best has not risen by more than
+    target_min_gain: float = 1e-3  # this fraction over this many updates (None: it runs its budget)
     alpha_c: float = 0.3
 
     @property
@@ -78,23 +80,26 @@ class PaperStudy:
         study = load_preset(self.preset).with_objective(self.objective)
         return JobSpec(study=study, strategy=self.strategy, middle_grid=self.middle_grid,
                        target_grid=self.target_grid, alpha_c=self.alpha_c, seed=self.seed, updates=self.updates,
-                       middle_updates=self.middle_updates, target_updates=self.target_updates, workers=workers,
+                       middle_updates=self.middle_updates, target_updates=self.target_updates,
+                       target_patience=self.target_patience, target_min_gain=self.target_min_gain, workers=workers,
                        record_frames=False, name=self.name)
 
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.name, **asdict(self)}
 
 
-# in the order the compute plan takes them (docs/studies.md): ref3 first, then eq5, then var3
-STUDIES = tuple(PaperStudy(preset, objective) for preset in ("ref3", "eq5", "var3")
-                for objective in ("efficiency", "speed"))
+# in the order the compute plan takes them (docs/studies.md): ref3 first, then eq5, then var3. ref3-efficiency was
+# searched before the target phase's plateau rule: its `default` phase ran its 10 updates.
+STUDIES = tuple(PaperStudy(preset, objective,
+                           target_patience=None if (preset, objective) == ("ref3", "efficiency") else 3)
+                for preset in ("ref3", "eq5", "var3") for objective in ("efficiency", "speed"))
 
 
 # searches that only compare strategies (docs/studies.md, "The chain against CTL"): ref3-efficiency by the two-level
 # CTL (surrogate, then `default`) with the chain's seed, so that its surrogate phase is the chain's (served by the
 # store), and a budget of 16 `default` updates (128 evaluations), about what the chain's fluid phases cost in all
 # (docs/studies.md). Nothing of these searches ships.
-STRATEGY_COMPARISONS = (PaperStudy("ref3", "efficiency", strategy="ctl", target_updates=16),)
+STRATEGY_COMPARISONS = (PaperStudy("ref3", "efficiency", strategy="ctl", target_updates=16, target_patience=None),)
 
 
 def study_names() -> list[str]:
@@ -115,13 +120,18 @@ def get_study(name: Any) -> PaperStudy:
     raise ConfigError("study", name, f"must be one of {', '.join(search_names())}")
 
 
+# what a strategy comparison weighs: the target-grid evaluations a search needed, and its fluid compute
+VERDICT_MEASURES = ("target_evaluations", "compute_s")
+
+
 def strategy_comparison(store: Store, studies: Sequence[PaperStudy], level: float = 0.99) -> dict[str, Any] | None:
     """How searches of one study with different strategies spent the fluid solver, from their events in `store`:
     per search, after its surrogate phase, the best objective on the target grid as it grew, against the number of
     target-grid evaluations and against the fluid compute so far (the wall times of every evaluation after the
     surrogate phase, summed: an evaluation served from the store counts with the time it took), and the first point
     at which it reached `level` x the best target-grid objective any of the searches found (None: never); and the
-    `verdict` (`strategy_verdict`). None unless every search has started in the workspace."""
+    `verdict` by each of `VERDICT_MEASURES` (`strategy_verdict`). None unless every search has started in the
+    workspace."""
     check_number("level", level, lo=0.0, hi=1.0, lo_open=True)
     grids = {s.target_grid for s in studies}
     if len(grids) != 1:
@@ -149,21 +159,22 @@ def strategy_comparison(store: Store, studies: Sequence[PaperStudy], level: floa
                                                 if p["best"] is not None and p["best"] >= level * reference]
         search["reached"] = reached[0] if reached else None
     return {"target_grid": grids.pop(), "level": level, "reference": reference, "searches": searches,
-            "verdict": strategy_verdict(searches)}
+            "verdict": {m: strategy_verdict(searches, m) for m in VERDICT_MEASURES}}
 
 
-def strategy_verdict(searches: dict[str, dict]) -> dict[str, Any] | None:
-    """Which search reached the level with the least fluid compute (`faster`, None while none has), and whether
-    that is `decided`: every other search either reached it with more compute or has already spent more without
-    reaching it (so it cannot do better however long it runs); a search still below that compute and not there
-    yet is `pending`, and the comparison goes on."""
-    reached = {name: s["reached"]["compute_s"] for name, s in searches.items() if s["reached"] is not None}
+def strategy_verdict(searches: dict[str, dict], measure: str = "compute_s") -> dict[str, Any] | None:
+    """Which search reached the level with the least of `measure` (`faster`, None while none has): the fluid
+    compute after the surrogate (`compute_s`) or the number of target-grid evaluations (`target_evaluations`, the
+    measure the studies' plan was asked for); and whether that is `decided`: every other search either reached it
+    with more or has already spent more without reaching it (so it cannot do better however long it runs); a search
+    still below that and not there yet is `pending`, and the comparison goes on."""
+    reached = {name: s["reached"][measure] for name, s in searches.items() if s["reached"] is not None}
     if not reached:
         return None
     faster = min(reached, key=reached.get)
     pending = [name for name, s in searches.items()
-               if s["reached"] is None and s["compute_s"] <= reached[faster]]
-    return {"faster": faster, "compute_s": reached[faster], "decided": not pending, "pending": pending}
+               if s["reached"] is None and s[measure] <= reached[faster]]
+    return {"faster": faster, measure: reached[faster], "decided": not pending, "pending": pending}
 
 
 def search_progress(store: Store, study: PaperStudy) -> dict[str, Any] | None:
@@ -272,7 +283,9 @@ def ship(study: PaperStudy, workspace: str | Path, to_dir: str | Path | None = N
     spec = read_job_spec(job_dir)
     provenance = {**gf.provenance, "strategy": spec.strategy, "study": study.name,
                   "search": {"grids": [p.fidelity for p in spec.phases()], "alpha_c": spec.alpha_c,
-                             "population": spec.population_size},
+                             "population": spec.population_size,
+                             "updates": {p.task: p.budget for p in spec.phases()},
+                             "target_patience": spec.target_patience, "target_min_gain": spec.target_min_gain},
                   "verification": {"grid": check["verify"]["grid"], "metrics": check["verify"]["metrics"],
                                    "objective": check["verify"]["objective"],
                                    "last_change": {check["search"]["grid"]: check["search"]["last_change"],

@@ -163,6 +163,7 @@ optimize_options = st.sampled_from([
     ("--objective", st.text(max_size=8)), ("--w-target", numbers.map(str)),
     ("--fidelity", st.sampled_from(["surrogate", "", "nope"])),
     ("--middle-grid", st.sampled_from(["", "nope", "surrogate", "coarse"])), ("--middle-updates", small),
+    ("--target-patience", small), ("--target-min-gain", numbers.map(str)),
     ("--preset", st.sampled_from(["", ".", "testA", "nope", "x" * 5000]))])
 
 

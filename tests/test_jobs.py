@@ -144,6 +144,45 @@ def test_chain_transfers_twice_each_time_alpha_falls_below_alpha_c(tmp_path):
     assert result.status == "finished"
 
 
+def test_a_target_phase_with_patience_ends_once_its_best_stops_rising(tmp_path):
+    """With `target_patience`, the target phase ends at the first update after which its best has gained at most
+    `target_min_gain` over that many updates, and not before; a job interrupted in that phase and resumed ends at
+    the same update (the bests are rebuilt from the stored evaluations)."""
+    from swimopt.optim.jobs.runner import phase_bests
+
+    js = spec("ctl", alpha_c=0.3, updates=200, target_updates=200, target_patience=3, target_min_gain=1e-3)
+    phase = js.phases()[-1]
+    assert (phase.task, phase.patience, phase.min_gain) == ("target", 3, 1e-3)
+    run_job(js, tmp_path / "a" / "whole")
+    events = read_history(tmp_path / "a" / "whole")
+    bests = phase_bests(events, "target")
+    target = [e for e in events if e["type"] == "evaluation" and e["phase"] == "target"]
+    assert bests == list(np.maximum.accumulate([max(e["objective"] for e in target if e["update"] == u)
+                                                for u in range(1, len(bests) + 1)]))
+    assert 3 < len(bests) < 200 and bests[-1] - bests[-4] <= 1e-3 * abs(bests[-4])
+    assert not any(phase.plateaued(bests[:k]) for k in range(1, len(bests)))
+    crash_at = sum(1 for e in events if e["type"] == "evaluation") - len(target) + len(target) // 2
+    with pytest.raises(KeyboardInterrupt):
+        run_job(js, tmp_path / "b" / "job", reporter=CrashAfter(crash_at))
+    run_job(None, tmp_path / "b" / "job", resume=True)
+    assert comparable(read_history(tmp_path / "b" / "job")) == comparable(events)
+
+
+def test_the_plateau_rule_on_ref3_efficiencys_default_phase():
+    """The rule replayed on the best after each of ref3-efficiency's 10 `default` updates (its search ran them all):
+    with a patience of 3 updates and a 0.1 % gain it would have ended after update 5, with 0.016480, 99.6 % of the
+    0.016540 the 10 updates found. A best that is negative (a speed score under its work penalty) rises the same
+    way; updates whose evaluations all failed have no best and never end a phase."""
+    from swimopt.optim.jobs.spec import Phase
+
+    bests = [0.016426, 0.016480, 0.016480, 0.016480, 0.016480, 0.016488, 0.016488, 0.016540, 0.016540, 0.016540]
+    rule = Phase("target", "default", "ppo", 10, patience=3, min_gain=1e-3)
+    assert [k for k in range(1, 11) if rule.plateaued(bests[:k])] == [5, 6, 7]
+    assert not Phase("target", "default", "ppo", 10).plateaued(bests)
+    assert rule.plateaued([-2.0, -1.9995, -1.999, -1.9985]) and not rule.plateaued([-2.0, -1.99, -1.98, -1.97])
+    assert not rule.plateaued([None, None, None, None])
+
+
 def test_chain_needs_a_middle_grid_other_than_its_target():
     with pytest.raises(ConfigError, match="middle_grid"):
         spec("chain", middle_grid="default", target_grid="default")
@@ -311,6 +350,10 @@ def test_job_spec_validation_names_the_field():
         spec("ctl", target_grid="huge")
     with pytest.raises(ConfigError, match="alpha_c"):
         spec("ctl", alpha_c=1.5)
+    with pytest.raises(ConfigError, match="target_patience"):
+        spec("ctl", target_patience=0)
+    with pytest.raises(ConfigError, match="target_min_gain"):
+        spec("ctl", target_min_gain=-0.1)
     assert JobSpec.from_dict(json.loads(json.dumps(spec().to_dict()))) == spec()
 
 

@@ -84,6 +84,31 @@ def test_studies_run_starts_then_resumes_the_same_search(tmp_path, monkeypatch, 
     assert "finished" in capsys.readouterr().out
 
 
+def test_a_search_begun_with_another_plan_resumes_with_its_own_until_restarted(tmp_path, monkeypatch, capsys):
+    """A study whose plan changed since its search began (here the target phase's plateau rule) is resumed with
+    the plan it began with, and `studies run` says so; `--restart` runs the current plan, and every evaluation the
+    two plans share is served by the store: the same designs, none computed again."""
+    plan = PaperStudy("testA", "efficiency", middle_grid="surrogate", target_grid="surrogate", updates=6,
+                      middle_updates=3, target_updates=8, target_patience=None)
+    monkeypatch.setattr(studies_cli, "get_study", lambda name: plan)
+    argv = ["studies", "run", plan.name, "--workspace", str(tmp_path)]
+    assert main(argv) == 0
+    first = read_history(tmp_path / plan.name)
+    capsys.readouterr()
+    plan = replace(plan, target_patience=1, target_min_gain=1.0)  # any gain below 100 % is a plateau
+    assert main(argv) == 0
+    assert read_history(tmp_path / plan.name) == first
+    assert "began with another plan (target_patience, target_min_gain differ)" in capsys.readouterr().err
+    assert main(argv + ["--restart"]) == 0
+    again = [e for e in read_history(tmp_path / plan.name) if e["type"] == "evaluation"]
+    before = [e for e in first if e["type"] == "evaluation"]
+    assert [e["design"] for e in again] == [e["design"] for e in before[:len(again)]]
+    assert len([e for e in again if e["phase"] == "target"]) == 2 * plan.job_spec().population_size
+    assert all(e["metrics"]["cached"] for e in again)
+    from swimopt.optim.store import Store
+    assert Store(tmp_path, readonly=True).job(plan.name)["spec"]["target_patience"] == 1
+
+
 def test_studies_run_in_the_background_is_a_job_of_the_workspace(tmp_path, monkeypatch, capsys):
     from support import wait_until
 
@@ -135,21 +160,25 @@ def test_the_ctl_comparison_takes_the_chains_surrogate_phase_from_the_store_and_
         first = next(k for k, v in enumerate(np.maximum.accumulate(target)) if v >= 0.99 * found["reference"])
         assert search["reached"] == search["curve"][first]
     assert found["reference"] == max(s["best"] for s in found["searches"].values())
-    assert found["verdict"] == strategy_verdict(found["searches"]) and found["verdict"]["faster"] in history
+    assert found["verdict"] == {m: strategy_verdict(found["searches"], m) for m in ("target_evaluations", "compute_s")}
+    assert all(v["faster"] in history for v in found["verdict"].values())
 
     monkeypatch.setattr(studies_cli, "STRATEGY_COMPARISONS", (ctl,))
     monkeypatch.setattr(studies_cli, "get_study", {p.name: p for p in (chain, ctl)}.__getitem__)
     assert main(["studies", "results", ctl.name, "--workspace", str(tmp_path)]) == 0
     text = capsys.readouterr().out
     assert f"Search strategies for {chain.name}" in text and f"{ctl.name} (ctl): best" in text
-    assert "decided: " in text or "undecided: " in text
+    assert "by target-grid evaluations: " in text and "by fluid compute: " in text
 
 
-def test_a_strategy_comparison_is_decided_once_no_search_can_reach_the_level_with_less_compute():
-    """The faster search is the one that reached the level with the least compute; the verdict waits while
-    another search has not reached it but has spent less than that (it could still get there sooner)."""
-    def search(compute_s, reached_at=None):
-        return {"compute_s": compute_s, "reached": None if reached_at is None else {"compute_s": reached_at}}
+def test_a_strategy_comparison_is_decided_once_no_search_can_reach_the_level_with_less():
+    """The faster search is the one that reached the level with the least compute (or the fewest target-grid
+    evaluations); the verdict waits while another search has not reached it but has spent less than that (it could
+    still get there sooner). The two measures can disagree: the chain spends its first fluid evaluations on a
+    cheaper grid."""
+    def search(compute_s, reached_at=None, n=0, n_reached=None):
+        return {"compute_s": compute_s, "target_evaluations": n,
+                "reached": None if reached_at is None else {"compute_s": reached_at, "target_evaluations": n_reached}}
 
     assert strategy_verdict({"chain": search(5.0), "ctl": search(3.0)}) is None
     assert strategy_verdict({"chain": search(20.0, 10.0), "ctl": search(6.0)}) == \
@@ -157,6 +186,13 @@ def test_a_strategy_comparison_is_decided_once_no_search_can_reach_the_level_wit
     assert strategy_verdict({"chain": search(20.0, 10.0), "ctl": search(10.5)})["decided"]
     assert strategy_verdict({"chain": search(20.0, 10.0), "ctl": search(9.0, 8.0)}) == \
         {"faster": "ctl", "compute_s": 8.0, "decided": True, "pending": []}
+    # ref3-efficiency's case: the chain came within 1 % after 2 `default` evaluations (and 10.5 h, mostly `coarse`);
+    # CTL had spent 16 `default` evaluations (2.1 h) without getting there
+    both = {"chain": search(86.0, 10.5, 80, 2), "ctl": search(2.1, n=16)}
+    assert strategy_verdict(both, "target_evaluations") == \
+        {"faster": "chain", "target_evaluations": 2, "decided": True, "pending": []}
+    assert strategy_verdict(both, "compute_s") == {"faster": "chain", "compute_s": 10.5, "decided": False,
+                                                   "pending": ["ctl"]}
 
 
 def test_killing_a_studys_search_says_how_to_resume_it(tmp_path, capsys):
@@ -280,7 +316,8 @@ def test_verify_then_ship_an_optimum(tmp_path):
     study = load_preset("testA").with_objective("efficiency")
     study = replace(study, case=replace(study.case, cycles=2))
     job_dir = tmp_path / "ws" / plan.name
-    run_job(JobSpec(study=study, strategy="target", target_grid="surrogate", target_updates=30), job_dir)
+    run_job(JobSpec(study=study, strategy="target", target_grid="surrogate", target_updates=30, target_patience=30),
+            job_dir)
     check = verify_job(job_dir, grid="coarse", step=0.05, workers=1)
     best = max((e for e in read_history(job_dir) if e["type"] == "evaluation"), key=lambda e: e["objective"])
     assert check["design"] == best["design"] and check["search"]["objective"] == best["objective"]
@@ -328,6 +365,8 @@ def test_verify_then_ship_an_optimum(tmp_path):
     assert gf.provenance["study"] == plan.name and gf.provenance["verification"]["grid"] == "coarse"
     assert gf.provenance["verification"]["objective"] == fine["objective"]
     assert gf.objective.value(gf.metrics) == best["objective"]
+    assert gf.provenance["search"]["updates"] == {"target": 30}  # the search's plan, from its job
+    assert gf.provenance["search"]["target_patience"] == 30
 
 
 def test_a_verification_after_a_solver_change_compares_the_neighbours_with_the_centre_on_the_new_solver(
@@ -343,7 +382,8 @@ def test_a_verification_after_a_solver_change_compares_the_neighbours_with_the_c
     study = load_preset("testA").with_objective("efficiency")
     study = replace(study, case=replace(study.case, cycles=2))
     job_dir = tmp_path / "ws" / "testA-efficiency"
-    run_job(JobSpec(study=study, strategy="target", target_grid="surrogate", target_updates=30), job_dir)
+    run_job(JobSpec(study=study, strategy="target", target_grid="surrogate", target_updates=30, target_patience=30),
+            job_dir)
     before = verify_job(job_dir, grid="coarse", workers=1)
     local = before["local"]
     assert local["centre"] == before["search"]["objective"]  # the same solver: the search's own result

@@ -54,9 +54,9 @@ class JobManager:
         self.workspace = self.store.workspace
         self.command = command
 
-    def start(self, spec: JobSpec, job_id: str | None = None) -> str:
+    def start(self, spec: JobSpec, job_id: str | None = None, overwrite: bool = False) -> str:
         job_id = job_id or _new_job_id(self.store, spec)
-        out = create_job(self.store, spec, job_id)
+        out = create_job(self.store, spec, job_id, overwrite)
         self._spawn(job_id, out, "w")
         return job_id
 

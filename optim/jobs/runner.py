@@ -94,6 +94,7 @@ class JobRunner:
         self.total_updates = 0
         self.seconds = {"optimizer": 0.0, "evaluation": 0.0, "bookkeeping": 0.0}
         self._kept_frames: set[str] = set()  # names of the frames directories kept: each update's best
+        self._phase_bests: list[float | None] = []  # the current phase's best after each of its updates
 
     # -- lifecycle
     def run(self) -> JobResult:
@@ -130,6 +131,7 @@ class JobRunner:
             if opt is None or complete:
                 opt = self._new_optimizer(index, phase, opt)
                 self.best = None  # the job's best is its current phase's: objectives of two fidelities do not compare
+                self._phase_bests = []
                 self._event({"type": "phase", "phase": phase.task, "fidelity": phase.fidelity,
                              "optimizer": phase.optimizer, "start": phase.start,
                              "previous_spreads": self._last_spreads})
@@ -172,7 +174,9 @@ class JobRunner:
             stats = opt.tell(designs, rewards)
             t4 = clock()
             self.total_updates += 1
-            done = opt.spread() < self.spec.spread_tol or (phase.stop_alpha is not None and opt.alpha() < phase.stop_alpha)
+            self._phase_bests.append(self._best_value())
+            done = (opt.spread() < self.spec.spread_tol or phase.plateaued(self._phase_bests)
+                    or (phase.stop_alpha is not None and opt.alpha() < phase.stop_alpha))
             update = self._numbered({"type": "update", "update": opt.iteration, "job_update": self.total_updates,
                                      "phase": phase.task, "fidelity": phase.fidelity,
                                      "evaluations": dict(self.counts), "best_objective": self._best_value(),
@@ -268,6 +272,7 @@ class JobRunner:
         # the best is the phase's, from its evaluations (the events are the record; a checkpoint of an older
         # swimopt may hold the best over all phases)
         self.best = best_by(events, "phase").get(self.phases[index].task)
+        self._phase_bests = phase_bests(events, self.phases[index].task)
         self.store.update_job(self.job_id, best_objective=self._best_value())
         if self.best is not None:
             self._best_gait_file(self.best).write(self.out / "best_gait.json")
@@ -283,6 +288,21 @@ class JobRunner:
 
     def _best_gait_file(self, event: dict):
         return gait_file(self.study, event, self.spec.seed, self.counts)
+
+
+def phase_bests(events: Sequence[dict], task: str) -> list[float | None]:
+    """The best objective of phase `task` after each of its updates, from a job's events (the evaluations of the
+    updates that completed)."""
+    per_update: dict[int, list[float]] = {}
+    for e in events:
+        if e["type"] == "evaluation" and e["phase"] == task:
+            per_update.setdefault(e["update"], []).extend([] if e["objective"] is None else [e["objective"]])
+    bests, best = [], None
+    for update in sorted(per_update):
+        for value in per_update[update]:
+            best = value if best is None or value > best else best
+        bests.append(best)
+    return bests
 
 
 def evaluate_designs(store: Store, backend, study: StudyConfig, fidelity: str, options: dict,

@@ -11,11 +11,14 @@ Strategies (paper Sec. II.D.2, Fig. 3, appendix C):
   (`middle_grid`, e.g. `coarse`) until alpha < alpha_c again (alpha measured from the transferred policy's own
   spread), then the target grid, each time copying the actor. The middle phase spends fluid evaluations where they
   are cheap, so that fewer are needed on the target grid.
+
+A target phase runs its budget of updates, or, with `target_patience`, ends once its best objective has not risen
+by more than `target_min_gain` (relative) over that many updates (`plateaued`).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from swimopt.optim.backends import BACKENDS
 from swimopt.optim.environments import fidelities, fidelity_options
@@ -40,6 +43,8 @@ class JobSpec:
     target_updates: int = 60  # budget of updates on the target task
     middle_grid: str = "coarse"  # chain: the fluid grid between the surrogate and the target grid
     middle_updates: int = 30  # chain: budget of updates on the middle grid
+    target_patience: int | None = None  # the target phase ends once its best has not risen in this many updates
+    target_min_gain: float = 1e-3  # ... by more than this fraction (None patience: the phase runs its budget)
     spread_tol: float = 1e-3  # a phase ends early once the policy's design-space spread is below this
     backend: str = "local"
     address: str | None = None
@@ -67,6 +72,9 @@ class JobSpec:
         check_int("updates", self.updates, lo=1, hi=100000)
         check_int("target_updates", self.target_updates, lo=1, hi=100000)
         check_int("middle_updates", self.middle_updates, lo=1, hi=100000)
+        if self.target_patience is not None:
+            check_int("target_patience", self.target_patience, lo=1, hi=100000)
+        check_number("target_min_gain", self.target_min_gain, lo=0.0, hi=1.0)
         check_number("spread_tol", self.spread_tol, lo=0.0)
         if self.backend not in BACKENDS:
             raise ConfigError("backend", self.backend, f"must be one of {', '.join(BACKENDS)}")
@@ -84,19 +92,22 @@ class JobSpec:
     def phases(self) -> list["Phase"]:
         """The sequence of (task, optimiser) phases this strategy runs."""
         src = Phase("source", SOURCE_FIDELITY, "ppo", self.updates)
-        tgt = Phase("target", self.target_grid, "ppo", self.target_updates)
+        plateau = {"patience": self.target_patience, "min_gain": self.target_min_gain}
+
+        def target(optimizer: str, start: str = "fresh") -> Phase:
+            return Phase("target", self.target_grid, optimizer, self.target_updates, start=start, **plateau)
+
         return {
             "source": [src],
-            "target": [tgt],
+            "target": [target("ppo")],
             "ctl": [Phase("source", SOURCE_FIDELITY, "ppo", self.updates, stop_alpha=self.alpha_c),
-                    Phase("target", self.target_grid, "ppo", self.target_updates, start="transfer")],
+                    target("ppo", "transfer")],
             "chain": [Phase("source", SOURCE_FIDELITY, "ppo", self.updates, stop_alpha=self.alpha_c),
                       Phase("middle", self.middle_grid, "ppo", self.middle_updates, stop_alpha=self.alpha_c,
                             start="transfer"),
-                      Phase("target", self.target_grid, "ppo", self.target_updates, start="transfer")],
-            "cmaes": [Phase("target", self.target_grid, "cmaes", self.target_updates)],
-            "cmaes-warm": [Phase("source", SOURCE_FIDELITY, "cmaes", self.updates),
-                           Phase("target", self.target_grid, "cmaes", self.target_updates, start="warm")],
+                      target("ppo", "transfer")],
+            "cmaes": [target("cmaes")],
+            "cmaes-warm": [Phase("source", SOURCE_FIDELITY, "cmaes", self.updates), target("cmaes", "warm")],
         }[self.strategy]
 
     def evaluation_options(self, fidelity: str) -> dict[str, Any]:
@@ -121,6 +132,16 @@ class JobSpec:
         return cls(**{**data, "study": StudyConfig.from_dict(data["study"])})
 
 
+# where and how fast a job's evaluations run: no result depends on them
+EXECUTION_FIELDS = ("backend", "address", "workers", "eval_timeout_s")
+
+
+def plan_changes(old: JobSpec, new: JobSpec) -> list[str]:
+    """The fields in which two specs differ in what they compute (`EXECUTION_FIELDS` aside)."""
+    a, b = old.to_dict(), new.to_dict()
+    return [name for name in a if name not in EXECUTION_FIELDS and a[name] != b[name]]
+
+
 @dataclass(frozen=True)
 class Phase:
     task: str  # "source", "middle" (chain) or "target"
@@ -129,3 +150,16 @@ class Phase:
     budget: int
     stop_alpha: float | None = None  # CTL switch
     start: str = "fresh"  # "fresh", "transfer" (copy the actor), "warm" (CMA-ES from the previous mean)
+    patience: int | None = None  # the phase ends once its best has not risen by more than min_gain in this many updates
+    min_gain: float = 0.0
+
+    def plateaued(self, bests: Sequence[float | None]) -> bool:
+        """Whether the phase's best objective after each of its updates so far, `bests`, has stopped rising: it
+        gained at most `min_gain` of its value over the last `patience` updates. Never without a patience, nor
+        while no update has a best (every evaluation failed: that is not convergence)."""
+        if self.patience is None or len(bests) <= self.patience:
+            return False
+        now, then = bests[-1], bests[-1 - self.patience]
+        if now is None or then is None:
+            return False
+        return now - then <= self.min_gain * abs(then)
