@@ -105,6 +105,9 @@ def _describe(row: dict[str, Any]) -> str:
     else:
         plan = (f"{row['strategy']}: surrogate -> {row['middle_grid']} -> {row['target_grid']}, verified at "
                 f"{row['verify_grid']}")
+        if row["target_patience"] is not None:
+            plan += (f"; {row['target_grid']} ends once its best gains at most {row['target_min_gain']:.1%} in "
+                     f"{row['target_patience']} updates")
     lines = [f"{row['name']:19s} {plan}"]
     ship = row["shipped"]
     if ship is not None:

@@ -150,7 +150,7 @@ def test_a_target_phase_with_patience_ends_once_its_best_stops_rising(tmp_path):
     the same update (the bests are rebuilt from the stored evaluations)."""
     from swimopt.optim.jobs.runner import phase_bests
 
-    js = spec("ctl", alpha_c=0.3, updates=200, target_updates=200, target_patience=3, target_min_gain=1e-3)
+    js = spec("ctl", target_updates=200, target_patience=3, target_min_gain=1e-3)
     phase = js.phases()[-1]
     assert (phase.task, phase.patience, phase.min_gain) == ("target", 3, 1e-3)
     run_job(js, tmp_path / "a" / "whole")

@@ -33,6 +33,8 @@ def test_the_six_studies_are_each_preset_with_each_of_its_objectives():
         assert spec.study.objective.kind == s.objective and spec.study.name == s.preset
         assert [p.fidelity for p in spec.phases()] == ["surrogate", "coarse", "default"]
         assert not spec.record_frames and spec.workers == 2
+        # the plateau rule ends the default phase of every study searched after it was adopted
+        assert spec.phases()[-1].patience == (None if s.name == "ref3-efficiency" else 3)
         assert JobSpec.from_dict(json.loads(json.dumps(spec.to_dict()))) == spec  # what the store keeps
 
 
@@ -66,6 +68,8 @@ def test_studies_lists_the_searches_of_a_workspace(tmp_path, capsys):
     assert "best on surrogate" in text and "swimopt studies run ref3-speed" in text
     assert "updates: 4 of at most 200 on surrogate, 0 of at most 20 on coarse, 0 of at most 10 on default" in text
     assert "compute: 0 s on surrogate (the evaluations' wall times, summed)" in text  # four updates, milliseconds
+    assert "ref3-speed          chain: surrogate -> coarse -> default, verified at paper; default ends once its best " \
+           "gains at most 0.1% in 3 updates" in text
 
 
 def test_studies_run_starts_then_resumes_the_same_search(tmp_path, monkeypatch, capsys):

@@ -40,6 +40,17 @@ from swimopt.optim.verify import read_verification  # noqa: E402
 OBJECTIVE_LABEL = {"efficiency": "F_eta = E_k / W_tot", "speed": "F_U (W_target = 24)"}
 
 
+def axis_floor(values: np.ndarray, penalised: np.ndarray) -> float:
+    """The lowest objective a convergence panel shows: all of them, unless some carry the speed score's work
+    penalty (F_U below U_t: W_tot > W_target) and lie below the rest by more than a tenth of the rest's range
+    (they reach -10^3 where the others are about 1); those are drawn at the floor and counted."""
+    if values.size == 0:
+        return -np.inf
+    rest = values[~penalised] if (~penalised).any() else values
+    floor = rest.min() - 0.1 * (np.ptp(rest) or abs(rest.min()) or 1.0)
+    return float(floor) if values.min() < floor else float(values.min())
+
+
 def convergence_figure(name: str, objective: str, events: list[dict], path: Path) -> Path | None:
     evaluations = [e for e in events if e.get("type") == "evaluation"]
     fidelities = list(dict.fromkeys(e["fidelity"] for e in evaluations))
@@ -52,15 +63,24 @@ def convergence_figure(name: str, objective: str, events: list[dict], path: Path
         n = np.arange(1, len(mine) + 1)
         value = np.array([np.nan if e["objective"] is None else e["objective"] for e in mine], dtype=float)
         ok = np.array([e["metrics"].get("status") == "ok" and e["objective"] is not None for e in mine])
-        ax.scatter(n[ok], value[ok], s=8, alpha=0.5, color="tab:blue", label="evaluation")
+        speed = np.array([e["metrics"].get("speed", np.nan) for e in mine], dtype=float)
+        penalised = ok & (objective == "speed") & (value < speed - 1e-12)
+        floor = axis_floor(value[ok], penalised[ok])
+        shown = ok & (value >= floor)
+        ax.scatter(n[shown], value[shown], s=8, alpha=0.5, color="tab:blue", label="evaluation")
+        if (ok & ~shown).any():  # speed scores under the work penalty: down to -10^3
+            ax.scatter(n[ok & ~shown], np.full((ok & ~shown).sum(), floor), marker="v", color="tab:purple", s=14,
+                       alpha=0.6, label=f"W_tot > W_target, F_U below the axis ({(ok & ~shown).sum()})")
         best = np.fmax.accumulate(np.where(ok, value, -np.inf))
-        ax.plot(n, np.where(np.isfinite(best), best, np.nan), color="tab:red", linewidth=1.5, label="best so far")
+        ax.plot(n, np.where(best >= floor, best, np.nan), color="tab:red", linewidth=1.5, label="best so far")
         updates = sorted({e["update"] for e in mine})
-        means = [np.nanmean(np.where(ok, value, np.nan)[[e["update"] == u for e in mine]]) for u in updates]
-        ends = [max(i + 1 for i, e in enumerate(mine) if e["update"] == u) for u in updates]
-        ax.plot(ends, means, color="0.3", linewidth=1.0, marker="o", markersize=2.5, label="update mean")
+        means = np.array([np.nanmean(np.where(ok, value, np.nan)[[e["update"] == u for e in mine]])
+                          for u in updates])
+        ends = np.array([max(i + 1 for i, e in enumerate(mine) if e["update"] == u) for u in updates])
+        ax.plot(ends, np.where(means >= floor, means, np.nan), color="0.3", linewidth=1.0, marker="o",
+                markersize=2.5, label="update mean" + (" (where above)" if (means < floor).any() else ""))
         if (~ok).any():
-            low = np.nanmin(value[ok]) if ok.any() else 0.0
+            low = floor if ok.any() else 0.0
             ax.scatter(n[~ok], np.full((~ok).sum(), low), marker="x", color="0.5", s=14, label="failed")
         ax.set(title=f"{fidelity}: {len(mine)} evaluations, {len(updates)} updates",
                xlabel=f"{fidelity} evaluations", ylabel=OBJECTIVE_LABEL.get(objective, objective))
