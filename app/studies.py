@@ -285,8 +285,8 @@ def _verdict_text(verdict: dict | None, measure: str, grid: str) -> str:
     if verdict["decided"]:
         return (f"decided: {verdict['faster']} got there with the least ({spent}); the other searches reached it "
                 f"later or have spent more without reaching it")
-    return f"undecided: {', '.join(verdict['pending'])} has not reached it with less than the {spent} " \
-           f"{verdict['faster']} needed: run it on"
+    return (f"undecided: {', '.join(verdict['pending'])} has not reached it with less than the {spent} "
+            f"{verdict['faster']} needed: run it on")
 
 
 def _has_job(workspace: Path, job_id: str) -> bool:
