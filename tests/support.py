@@ -51,19 +51,27 @@ class SavingGrpcServer:
         assert wait_until(lambda: _listening("127.0.0.1", self.port), timeout=30), "rerun's gRPC server did not start"
         return self
 
-    def received(self) -> list:
-        """The chunks of the recording received (stops the server: its file is then complete); the ids of the
-        recordings received are then `recording_ids`."""
+    def received(self, at_least: int = 1, timeout: float = 60.0) -> list:
+        """The chunks of the recording received, once the saved file holds at least `at_least` of them (the server
+        writes what it receives as it arrives, after the sender's flush has returned); stops the server. The ids of
+        the recordings received are then `recording_ids`."""
         import warnings
 
         from rerun.chunk import RrdReader
 
+        def chunks() -> list:
+            with warnings.catch_warnings():  # what the server saves has no footer: read as a stream, as Rerun says
+                warnings.filterwarnings("ignore", message="RRD file has no footer")
+                try:
+                    reader = RrdReader(str(self.path))
+                    self.recording_ids = [entry.recording_id for entry in reader.recordings()]
+                    return list(reader.stream().collect().stream())
+                except Exception:  # not yet created, or its last message still being written
+                    return []
+
+        wait_until(lambda: len(chunks()) >= at_least, timeout, step=0.25)
         self.__exit__()
-        with warnings.catch_warnings():  # what the server saves has no footer: read as a stream, as Rerun says
-            warnings.filterwarnings("ignore", message="RRD file has no footer")
-            reader = RrdReader(str(self.path))
-            self.recording_ids = [entry.recording_id for entry in reader.recordings()]
-            return list(reader.stream().collect().stream())
+        return chunks()
 
     def __exit__(self, *exc) -> None:
         if self.proc.poll() is None:

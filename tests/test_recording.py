@@ -109,7 +109,7 @@ def test_a_stored_recording_replays_into_the_viewer_whole(tmp_path):
     stored = _evaluation_recording(tmp_path / "optimum.rrd")
     with SavingGrpcServer(tmp_path / "received.rrd") as server:
         sent = replay_recording(stored, "optimum-ref3-efficiency", stream_url=server.url)
-        received = server.received()
+        received = server.received(at_least=sent)
     original = list(RrdReader(str(stored)).stream().collect().stream())
     assert sent == len(original) > 0
 
