@@ -117,6 +117,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target-min-gain", type=float, default=JobSpec.target_min_gain,
                    help=f"with --target-patience: the relative gain that counts as a rise "
                         f"(default {JobSpec.target_min_gain})")
+    p.add_argument("--start-at", action="append", default=[], metavar="NAME=VALUE",
+                   help="start the search around this design instead of the feasible set's middle, e.g. --start-at "
+                        "A1=0.95 --start-at A2=0.83 --start-at phi2=-1.83 (repeatable; a parameter not named takes the "
+                        "preset's base value)")
     p.add_argument("--middle-grid", default=JobSpec.middle_grid,
                    help=f"chain: the fluid grid between the surrogate and --target-grid (default {JobSpec.middle_grid})")
     p.add_argument("--middle-updates", type=int, default=JobSpec.middle_updates,
@@ -396,18 +400,18 @@ def _apply_sets(study: StudyConfig, body, gait, sets: dict[str, float]):
     return body, gait
 
 
-def _parse_sets(items: list[str], n_links: int) -> dict[str, float]:
+def _parse_sets(items: list[str], n_links: int, option: str = "--set") -> dict[str, float]:
     out = {}
     for item in items:
         name, sep, value = item.partition("=")
         if not sep:
-            raise ConfigError("--set", item, "must be NAME=VALUE, e.g. A1=0.8")
+            raise ConfigError(option, item, "must be NAME=VALUE, e.g. A1=0.8")
         name = name.strip()
-        check_parameter_name("--set", name, n_links)
+        check_parameter_name(option, name, n_links)
         try:
             out[name] = float(value)
         except ValueError:
-            raise ConfigError(f"--set {name}", value, "must be a number") from None
+            raise ConfigError(f"{option} {name}", value, "must be a number") from None
     return out
 
 
@@ -511,9 +515,21 @@ def _job_spec(args: argparse.Namespace) -> JobSpec:
     return JobSpec(study=study, strategy=strategy or "source", target_grid=target, alpha_c=args.alpha_c,
                    population=args.population, seed=args.seed, updates=args.updates,
                    target_updates=args.target_updates, target_patience=args.target_patience,
-                   target_min_gain=args.target_min_gain, middle_grid=args.middle_grid,
+                   target_min_gain=args.target_min_gain, start_design=_start_design(study, args.start_at),
+                   middle_grid=args.middle_grid,
                    middle_updates=args.middle_updates, record_frames=not args.no_frames, backend=args.backend,
                    address=args.address, workers=args.workers, eval_timeout_s=args.timeout, until_periodic=_until_periodic(args))
+
+
+def _start_design(study: StudyConfig, items: list[str]) -> tuple[float, ...] | None:
+    """--start-at's design: the named values over the preset's base swimmer (None: not given)."""
+    if not items:
+        return None
+    values = _parse_sets(items, study.body.n_links, "--start-at")
+    unknown = sorted(set(values) - set(study.names))
+    if unknown:
+        raise ConfigError("--start-at", unknown, f"is not a free parameter of {study.name} ({', '.join(study.names)})")
+    return tuple(float(v) for v in study.design_of(*apply_values(study.body, study.gait, values)))
 
 
 def cmd_jobs(args: argparse.Namespace) -> int:

@@ -18,8 +18,9 @@ from swimopt.app.progress import ProgressReporter, duration
 from swimopt.optim.gaitfile import GaitFile
 from swimopt.optim.jobs import JobManager, run_job
 from swimopt.optim.jobs.spec import JobSpec, plan_changes
-from swimopt.optim.paper_studies import (STRATEGY_COMPARISONS, STUDIES, PaperStudy, compare, get_study, results_table,
-                                         search_progress, ship, strategy_comparison, study_names)
+from swimopt.optim.paper_studies import (STRATEGY_COMPARISONS, STUDIES, PaperStudy, compare, design_text, get_study,
+                                         results_table, search_progress, ship, strategy_comparison, study_names,
+                                         verification_status)
 from swimopt.optim.verify import verify_job
 from swimopt.optim.store import DB_NAME, Store
 from swimopt.solver.errors import ConfigError, check_int
@@ -31,9 +32,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("studies", help="the paper's six studies: shipped optima, and their searches (list, run)")
     p.add_argument("action", nargs="?", default="list", choices=["list", "run", "verify", "ship", "results"],
                    help="list (default): the six studies; run NAME: start or resume one study's search; verify NAME: "
-                        "check its optimum (finer grid, periodic, local optimum); ship NAME: write the verified "
-                        "optimum; results [NAME]: the optima found so far on each grid and the comparisons of the "
-                        "parametric study (var3 and eq5 against ref3)")
+                        "check its optimum, the best design of it the store holds (finer grid, periodic, local "
+                        "optimum); ship NAME: write the verified optimum; results [NAME]: the optima found so far on "
+                        "each grid and the comparisons of the parametric study (var3 and eq5 against ref3)")
     p.add_argument("name", nargs="?", help=f"run, verify, ship, results: the study ({', '.join(study_names())}), or "
                    f"a comparison of strategies ({', '.join(s.name for s in STRATEGY_COMPARISONS)}: run, results)")
     p.add_argument("--workspace", default=DEFAULT_WORKSPACE,
@@ -78,7 +79,8 @@ def study_rows(workspace: Path) -> list[dict[str, Any]]:
     the strategy comparisons (never shipped)."""
     store = Store(workspace, readonly=True) if (workspace / DB_NAME).exists() else None
     try:
-        return [{**s.to_dict(), "shipped": shipped(s), "search": search_progress(store, s) if store else None}
+        return [{**s.to_dict(), "shipped": shipped(s), "search": search_progress(store, s) if store else None,
+                 "verification": verification_status(store, s, workspace) if store and s in STUDIES else None}
                 for s in STUDIES + STRATEGY_COMPARISONS]
     finally:
         if store is not None:
@@ -136,6 +138,15 @@ def _describe(row: dict[str, Any]) -> str:
             lines.append(f"{'':19s}   best on {fidelity}: {best['objective']:.6g} at {params}")
         if search["error"]:
             lines.append(f"{'':19s}   {search['error']}")
+    check = row["verification"]
+    if check is not None:
+        params = ", ".join(f"{k} = {v:.4f}" for k, v in check["params"].items())
+        source = check["found_by"]
+        where = "" if source is None or source["job"] == row["name"] else f" (found by {source['job']})"
+        fine = f"{check['objective']:.6g} on {check['grid']}" if check["grid"] else "not yet on the finer grid"
+        lines.append(f"{'':19s} verification: {fine} at {params}{where}; "
+                     f"local optimum: {'yes' if check['local_optimum'] else 'no'}"
+                     + (f"; {check['stale']}" if check["stale"] else ""))
     return "\n".join(lines)
 
 
@@ -152,14 +163,26 @@ def _verify(args: argparse.Namespace) -> int:
     if not _has_job(Path(args.workspace), study.name):
         raise ConfigError("study", study.name, f"has no search in {args.workspace} (swimopt studies run {study.name})")
     check = verify_job(Path(args.workspace) / study.name, study.verify_grid, args.step, workers=workers)
-    for part in (check["search"], check["verify"]):
+    source, own = check["found_by"], check["job_best"]
+    where = "evaluated by no search: a verification's neighbour" if source is None else \
+        f"evaluation {source['evaluation']} of {source['job']}"
+    print(f"design: {design_text({'params': check['params'], 'objective': check['local']['centre']})} on "
+          f"{check['search']['grid']}, the best of {check['store']['evaluations']} stored evaluations of this study's "
+          f"designs there ({where}" + ("" if own["design"] == check["design"] else
+                                       f"; the search's own best scores {own['objective']:.6g}") + ")")
+    if check["verify"] is None:
+        print(f"{study.verify_grid:9s} not evaluated: not a local optimum on {check['search']['grid']}; swimopt studies "
+              f"verify {study.name} again checks the neighbour that improved on it")
+    for part in [p for p in (check["search"], check["verify"]) if p is not None]:
         change = "-" if part["last_change"] is None else f"{part['last_change']:.2%}"
         print(f"{part['grid']:9s} objective {part['objective']:.6g}, last-period change {change}, "
               f"periodic: {part['periodic']}")
     local = check["local"]
     print(f"local optimum on {local['grid']} (steps of {local['step']:g} x range): {local['local_optimum']}"
           + (f"; improved by {', '.join(local['improving'])}" if local["improving"] else "")
-          + (f"; {len(local['skipped'])} steps outside the feasible set" if local["skipped"] else ""))
+          + (f"; {len(local['skipped'])} steps outside the feasible set" if local["skipped"] else "")
+          + (f"; {sum(n['mirrored'] for n in local['neighbours'])} evaluated as their mirror"
+             if any(n["mirrored"] for n in local["neighbours"]) else ""))
     return 0
 
 

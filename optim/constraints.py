@@ -501,6 +501,33 @@ class FeasibleSet:
         weights = torch.softmax(zv.clamp(-1e300, 1e300), dim=-1)
         return weights @ V + zr.abs() @ R + zl @ L
 
+    def latent_of(self, x, floor: float = 1e-12, field: str = "design") -> np.ndarray:
+        """A latent vector z with map(z) = x (Eq. 18 read backwards), for a point x of the set: the vertex weights
+        of the most interior convex combination (a linear programme: maximise the smallest weight, x = V^T w +
+        R^T mu + L^T l, sum w = 1, w, mu >= 0), z = (log w, mu, l). A point on a face has some weights 0, which a
+        softmax only approaches: those get log(`floor`), x is then missed by about `floor` of the set's size.
+        Raises ConfigError naming `field` when x is outside the set."""
+        from scipy.optimize import linprog
+
+        x = np.asarray(x, dtype=float)
+        nv, nr, nl = self.n_vertices, self.n_rays, self.n_lines
+        n = nv + nr + nl  # unknowns w, mu, l, then t (the smallest weight)
+        a_eq = np.zeros((self.dim + 1, n + 1))
+        a_eq[:self.dim, :n] = np.vstack([self.vertices, self.rays, self.lines]).T if n else 0.0
+        a_eq[self.dim, :nv] = 1.0
+        a_ub = np.zeros((nv, n + 1))  # t - w_i <= 0
+        a_ub[:, :nv], a_ub[:, n] = -np.eye(nv), 1.0
+        bounds = [(0, None)] * (nv + nr) + [(None, None)] * nl + [(None, 1.0)]
+        cost = np.zeros(n + 1)
+        cost[n] = -1.0
+        sol = linprog(cost, A_ub=a_ub, b_ub=np.zeros(nv), A_eq=a_eq, b_eq=np.append(x, 1.0), bounds=bounds,
+                      method="highs")
+        if sol.status != 0 or sol.x[n] < -floor:
+            raise ConfigError(field, [float(v) for v in x], "must lie in the feasible set (no convex combination "
+                              "of its vertices and rays gives it)")
+        w, mu, lines = sol.x[:nv], sol.x[nv:nv + nr], sol.x[nv + nr:n]
+        return np.concatenate([np.log(np.maximum(w, floor)), mu, lines])
+
     def map_numpy(self, z: np.ndarray) -> np.ndarray:
         """`map` on numpy arrays."""
         z = np.asarray(z, dtype=float)

@@ -44,8 +44,9 @@ class Optimizer(Protocol):
 
 
 def start_optimizer(kind: str, feasible: Any, population: int, seed: int, start: str = "fresh",
-                    previous: Optimizer | None = None) -> Optimizer:
-    """A new optimiser of `kind` for a phase; `start` says how it takes over from the previous phase's optimiser."""
+                    previous: Optimizer | None = None, centre: Sequence[float] | None = None) -> Optimizer:
+    """A new optimiser of `kind` for a phase; `start` says how it takes over from the previous phase's optimiser; a
+    fresh one searches around `centre` (a feasible design) when it is given, else around the set's middle."""
     if kind not in OPTIMIZERS:
         raise ValueError(f"optimiser {kind!r}: must be one of {', '.join(OPTIMIZERS)}")
     if start != "fresh" and previous is None:
@@ -54,6 +55,8 @@ def start_optimizer(kind: str, feasible: Any, population: int, seed: int, start:
         from swimopt.optim.ppo import PPO, PPOConfig
 
         opt = PPO(feasible, PPOConfig(population=population), seed=seed)
+        if centre is not None and start == "fresh":
+            opt.centre_on(centre)
         if start == "transfer":
             if not isinstance(previous, PPO):
                 raise ValueError("a transfer start copies a PPO actor: the previous phase must run PPO")
@@ -65,7 +68,8 @@ def start_optimizer(kind: str, feasible: Any, population: int, seed: int, start:
         if not isinstance(previous, CMAES):
             raise ValueError("a warm start continues from a CMA-ES mean: the previous phase must run CMA-ES")
         return CMAES(feasible, population, seed=seed, x0=previous.latent_mean(), sigma0=0.3)
-    return CMAES(feasible, population, seed=seed)
+    x0 = None if centre is None else feasible.latent_of(centre, field="start_design")
+    return CMAES(feasible, population, seed=seed, x0=x0)
 
 
 def restore_optimizer(kind: str, feasible: Any, population: int, state: dict[str, Any]) -> Optimizer:

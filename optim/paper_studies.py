@@ -16,11 +16,11 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from swimopt.assets import ASSETS_DIR
-from swimopt.optim.jobs.directory import best_by, export_gait, read_job_spec
+from swimopt.optim.jobs.directory import best_by, evaluation_counts, gait_file, read_history, read_job_spec
 from swimopt.optim.jobs.spec import JobSpec
 from swimopt.optim.store import Store
 from swimopt.optim.study import load_preset
-from swimopt.optim.verify import read_verification
+from swimopt.optim.verify import best_stored, read_verification
 from swimopt.solver.errors import ConfigError, check_number
 from swimopt.solver.metrics import STATUS_OK
 
@@ -208,8 +208,9 @@ RESULT_METRICS = ("speed", "work", "positive_work", "negative_work", "efficiency
 
 def result_row(stage: str, source: str, fidelity: str, params: dict[str, float],
                metrics: dict[str, Any]) -> dict[str, Any]:
-    """One row of a results table: the stage (`search`: the best of the search on a grid; `verified`: the target
-    grid's best re-evaluated on the verification grid), where the design comes from, the grid of its metrics, the
+    """One row of a results table: the stage (`search`: the best of the search on a grid; `best stored`: the design
+    the verification took, found on the target grid by another job; `verified`: the verified design re-evaluated on
+    the verification grid), where the design comes from, the grid of its metrics, the
     free parameters, U_t, W_tot, the positive and negative work of P_tot, F_eta, F_U, and `returned`: the share of
     the positive work that the fluid gives back, |W-| / W+ (0 when P_tot is never negative; 1 for the surrogate's
     perfect fluid)."""
@@ -221,17 +222,25 @@ def result_row(stage: str, source: str, fidelity: str, params: dict[str, float],
 
 def results_table(store: Store, study: PaperStudy, workspace: str | Path) -> list[dict[str, Any]]:
     """The study's optimum as far as its search got: the best design on each fidelity of the search (the surrogate's
-    beside the fluid's), then, once `swimopt studies verify` ran, the target grid's best re-evaluated on the
-    verification grid. Empty when the study has no search in the workspace."""
+    beside the fluid's), then, once `swimopt studies verify` ran, the design it verified on the target grid when
+    another job (or an earlier verification) found it, and that design re-evaluated on the verification grid.
+    Empty when the study has no search in the workspace."""
     if store.job(study.name) is None:
         return []
     rows = [result_row("search", f"best of the search on {fidelity} (evaluation {event['id']})", fidelity,
                        event["params"], event["metrics"])
             for fidelity, event in best_by(store.events(study.name), "fidelity").items()]
     check = read_verification(Path(workspace) / study.name)
-    if check is not None and check["verify"]["status"] == STATUS_OK:
-        rows.append(result_row("verified", f"the {check['search']['grid']} optimum re-evaluated",
-                               check["verify"]["grid"], check["params"], check["verify"]["metrics"]))
+    grid = None if check is None else check["search"]["grid"]
+    source = None if check is None else check.get("found_by", {"job": study.name})
+    if check is not None and (source is None or source["job"] != study.name) and check["search"]["status"] == STATUS_OK:
+        where = "evaluated by no search: a verification's neighbour" if source is None else \
+            f"evaluation {source['evaluation']} of {source['job']}"
+        rows.append(result_row("best stored", f"the best {grid} design the store holds ({where})", grid,
+                               check["params"], check["search"]["metrics"]))
+    if check is not None and check["verify"] is not None and check["verify"]["status"] == STATUS_OK:
+        rows.append(result_row("verified", f"the {grid} optimum re-evaluated", check["verify"]["grid"],
+                               check["params"], check["verify"]["metrics"]))
     return rows
 
 
@@ -244,11 +253,39 @@ def compare(row: dict[str, Any], reference: dict[str, Any]) -> dict[str, float]:
     return {k: 100.0 * (row[k] / reference[k] - 1.0) for k in ("efficiency", "speed", "work")}
 
 
+def design_text(best: dict) -> str:
+    """A stored design and its score, as the verification names it: "A1 = 0.945, A2 = 0.863, ... scores 0.01695"."""
+    return ", ".join(f"{k} = {v:.4g}" for k, v in best["params"].items()) + f" scores {best['objective']:.6g}"
+
+
+def verification_status(store: Store, study: PaperStudy, workspace: str | Path) -> dict[str, Any] | None:
+    """The study's verification in the workspace as it stands (None: not verified): the design, where it was found,
+    whether it is a local optimum, its objective on the verification grid (None until it is one), and `stale`: why the verification no
+    longer holds (None while it does): made by an older swimopt, or the store holds a better design on the search
+    grid since."""
+    check = read_verification(Path(workspace) / study.name)
+    if check is None:
+        return None
+    stale = None
+    if "found_by" not in check:
+        stale = "verified before the verification took the best design the store holds: verify it again"
+    else:
+        now, _ = best_stored(store, read_job_spec(Path(workspace) / study.name), check["search"]["grid"])
+        if now is not None and now["objective"] > check["local"]["centre"]:
+            stale = (f"the store holds a better design on {check['search']['grid']} than the one verified "
+                     f"({design_text(now)} against {check['local']['centre']:.6g}): verify it again")
+    fine = check["verify"] or {"grid": None, "objective": None}
+    return {"params": check["params"], "found_by": check.get("found_by"), "grid": fine["grid"],
+            "objective": fine["objective"], "local_optimum": check["local"]["local_optimum"],
+            "stale": stale}
+
+
 def ship(study: PaperStudy, workspace: str | Path, to_dir: str | Path | None = None) -> Path:
-    """Write the study's verified optimum as `<to_dir or assets/studies>/<name>.json`: the gait file of the search's
-    best design on its target grid, with the search and the verification in its provenance. Refused (ConfigError
-    naming what is missing) unless the search finished and its verification at `study.verify_grid` found the
-    optimum periodic at both grids and a local optimum."""
+    """Write the study's verified optimum as `<to_dir or assets/studies>/<name>.json`: the gait file of the design
+    the verification checked (the best the store holds on the search's target grid: `optim.verify`), with the
+    search, where the design was found and the verification in its provenance. Refused (ConfigError naming what is
+    missing) unless the search finished and its verification at `study.verify_grid` found the optimum periodic at
+    both grids and a local optimum, and the store has no better design on that grid since."""
     if study in STRATEGY_COMPARISONS:
         raise ConfigError("study", study.name, "is a comparison of search strategies, not one of the six studies: "
                           "nothing of it ships")
@@ -267,31 +304,43 @@ def ship(study: PaperStudy, workspace: str | Path, to_dir: str | Path | None = N
         then = "wait for it to end" if row["status"] == "running" else f"resume it with swimopt studies run {study.name}"
         raise ConfigError("study", study.name, f"search is {row['status']}, not finished: {then}")
     check = read_verification(job_dir)
-    if check is None or check["verify"]["grid"] != study.verify_grid:
+    if check is None or check["verify"] is not None and check["verify"]["grid"] != study.verify_grid:
         raise ConfigError("study", study.name, f"is not verified at {study.verify_grid} yet (swimopt studies verify "
                           f"{study.name})")
+    parts = [part for part in (check["search"], check["verify"]) if part is not None]
     problems = [f"not periodic at {part['grid']} (last-period change {part['last_change']})"
-                for part in (check["search"], check["verify"]) if part["periodic"] is False]
-    problems += [f"{part['grid']} evaluation {part['status']}" for part in (check["search"], check["verify"])
-                 if part["status"] != STATUS_OK]
+                for part in parts if part["periodic"] is False]
+    problems += [f"{part['grid']} evaluation {part['status']}" for part in parts if part["status"] != STATUS_OK]
     if not check["local"]["local_optimum"]:
         problems.append("not a local optimum (a step of " + ", ".join(check["local"]["improving"] or ["a parameter"])
-                        + " improves it or failed)")
+                        + " improves it or failed: verify it again, which checks that neighbour)")
+    store = Store(workspace, readonly=True)
+    try:
+        status = verification_status(store, study, workspace)
+    finally:
+        store.close()
+    if status["stale"]:
+        problems.append(status["stale"])
     if problems:
         raise ConfigError("study", study.name, "verification failed: " + "; ".join(problems))
-    gf = export_gait(job_dir)
     spec = read_job_spec(job_dir)
+    events = [e for e in read_history(job_dir) if e["type"] == "evaluation"]
+    verified = {"design": check["design"], "metrics": check["search"]["metrics"], "fidelity": check["search"]["grid"]}
+    gf = gait_file(spec.study, verified, spec.seed, evaluation_counts(events))
     provenance = {**gf.provenance, "strategy": spec.strategy, "study": study.name,
                   "search": {"grids": [p.fidelity for p in spec.phases()], "alpha_c": spec.alpha_c,
                              "population": spec.population_size,
                              "updates": {p.task: p.budget for p in spec.phases()},
                              "target_patience": spec.target_patience, "target_min_gain": spec.target_min_gain},
+                  "found_by": check["found_by"],
                   "verification": {"grid": check["verify"]["grid"], "metrics": check["verify"]["metrics"],
                                    "objective": check["verify"]["objective"],
                                    "last_change": {check["search"]["grid"]: check["search"]["last_change"],
                                                    check["verify"]["grid"]: check["verify"]["last_change"]},
                                    "local_optimum": {"grid": check["local"]["grid"], "step": check["local"]["step"],
-                                                     "neighbours": len(check["local"]["neighbours"])}}}
+                                                     "neighbours": len(check["local"]["neighbours"])},
+                                   "best_of_store": {"grid": check["store"]["grid"],
+                                                     "evaluations": check["store"]["evaluations"]}}}
     target = Path(to_dir) if to_dir is not None else STUDIES_DIR
     target.mkdir(parents=True, exist_ok=True)
     return replace(gf, provenance=provenance).write(target / f"{study.name}.json")

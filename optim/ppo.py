@@ -314,6 +314,15 @@ class PPO:
         mu, log_std = self.actor()
         return self.feasible.spread(self._map(mu + torch.exp(log_std) * self._spread_eps).numpy())
 
+    @torch.no_grad()
+    def centre_on(self, design: Any) -> None:
+        """Start the policy at `design` (a point of the feasible set): the actor's output bias is shifted so that
+        its mean maps onto it (`FeasibleSet.latent_of`); its spread stays a fresh policy's. Before any update."""
+        mu, _ = self.actor()
+        z = torch.as_tensor(self.feasible.latent_of(design, field="start_design"), dtype=DTYPE)
+        self.actor.actor_mean[-1].bias += z - mu
+        self._spreads = [self._measure_spread()]
+
     @property
     def population(self) -> int:
         return self.config.population

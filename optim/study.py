@@ -8,6 +8,7 @@ parameters in `parameters` order; `configs(x)` turns it into the (body, gait) pa
 """
 from __future__ import annotations
 
+import itertools
 import json
 import re
 from dataclasses import dataclass, field, replace
@@ -97,6 +98,34 @@ class StudyConfig:
     def design_of(self, body: BodyConfig, gait: GaitConfig) -> np.ndarray:
         """The design vector of a (body, gait) pair: the free parameters read off it."""
         return np.array([read_value(body, gait, name) for name in self.names])
+
+    def mirror(self, x: Sequence[float]) -> np.ndarray | None:
+        """The design of the same swimmer read from its other end: links and joints in reverse order, q_i' =
+        -q_{n-i}, so A_i' = A_{n-i} and phi_i' = phi_{n-i} - phi_{n-1} (each phase taken modulo 2 pi into its
+        bounds). Its body shape is that of x at every instant; only the phase at which the motion starts from rest
+        differs, and it swims the other way (ref3's A2 <= A1 keeps one of each such pair). None when that design is
+        not in this study: a parameter that is not free would change, or it leaves the feasible set."""
+        body, gait = self.configs(x)
+        p = gait.phases
+        axes, amps = tuple(reversed(body.major_axes)), tuple(reversed(gait.amplitudes))
+        phases = tuple(p[-1 - k] - p[-1] for k in range(len(p)))
+        values = {}
+        for name in self.names:
+            kind, index = _NAME.match(name).groups()  # type: ignore[union-attr]
+            values[name] = {"A": amps, "phi": phases, "L": axes}[kind][int(index) - 1]
+        turns = [(0.0, -2 * np.pi, 2 * np.pi) if n.startswith("phi") else (0.0,) for n in self.names]
+        feasible = self.feasible_set()
+        for shift in itertools.product(*turns):  # each phase's representatives modulo 2 pi, unshifted first
+            design = np.array([values[n] + s for n, s in zip(self.names, shift)])
+            if not bool(feasible.contains(design)):
+                continue
+            new_body, new_gait = self.configs(design)
+            same_phase = np.allclose(np.angle(np.exp(1j * (np.array(new_gait.phases) - phases))), 0.0, atol=1e-12)
+            if np.allclose(new_body.major_axes, axes, atol=1e-12) and np.allclose(new_gait.amplitudes, amps,
+                                                                                  atol=1e-12) and same_phase:
+                return design
+            return None  # a parameter that is not free differs from the mirror's: not this study's design
+        return None
 
     def with_objective(self, kind: str | None = None, w_target: float | None = None) -> "StudyConfig":
         obj = self.objective

@@ -1,15 +1,21 @@
-"""Verifying a job's optimum before it is shipped: the same design on a finer grid, its periodicity, and whether it
-is a local optimum of the grid it was found on.
+"""Verifying a study's optimum before it is shipped: which design it is, the same design on a finer grid, its
+periodicity, and whether it is a local optimum of the grid it was found on.
 
-- **finer grid**: the best target-task design re-evaluated on `grid` (the studies: `paper`) with the job's case
-  (30 periods from rest);
+- **which design**: the best design of the job's study that the store holds on the job's target grid, scored by
+  the study's objective (`best_stored`): the job's own best (evaluated by the current solver: served by the store,
+  or evaluated again after a solver change) unless another job sampled a better one there (the same preset
+  searched for the other objective samples the same designs) or an earlier verification's neighbour improved on
+  it (verifying again then checks that neighbour's neighbours); `found_by` names the job and evaluation it came
+  from;
+- **finer grid**: that design re-evaluated on `grid` (the studies: `paper`) with the job's case (30 periods from
+  rest), once it is a local optimum (`verify` is None otherwise: verifying again checks the neighbour that
+  improved, so repeated verifications climb to a local optimum before the finer grid is paid for);
 - **periodic**: the relative change of the objective over the last period (`solver.metrics.last_period_change`) at
   both grids, against `periodic_tol` (None where a record has no periods: the surrogate);
-- **local optimum**: each free parameter stepped by +-`step` of its extent in the feasible set (steps that leave the
-  feasible set are skipped: the optimum lies on that bound) and evaluated on the job's target grid; the design is a
-  local optimum when no step improves the objective of the design itself evaluated there by the same solver (the
-  `centre`: the search's own result when the solver is unchanged, served by the store; re-evaluated when the solver
-  changed since the search, so that neighbours and centre are compared on one footing).
+- **local optimum**: each free parameter stepped by +-`step` of its extent in the feasible set (a step that leaves the
+  feasible set is evaluated as its mirror, the same gait read from the swimmer's other end, when that is feasible, and
+  skipped otherwise: the optimum lies on that bound) and evaluated on the job's target grid by the same solver; the
+  design is a local optimum when no step improves on it.
 
 Every evaluation goes through the job's workspace store, so an interrupted verification resumes where it stopped
 and a repeated one computes nothing.
@@ -24,31 +30,79 @@ import numpy as np
 
 from swimopt.optim.backends import EnvSpec, make_backend
 from swimopt.optim.jobs.directory import best_evaluation, read_history, read_job_spec, workspace_of
-from swimopt.optim.jobs.runner import evaluate_designs
+from swimopt.optim.jobs.runner import evaluate_designs, rescored
 from swimopt.optim.jobs.spec import JobSpec
 from swimopt.optim.store import Store
+from swimopt.solver.body import BodyConfig
 from swimopt.solver.errors import ConfigError, check_number
+from swimopt.solver.gait import GaitConfig
 from swimopt.solver.metrics import STATUS_OK, last_period_change
 
 VERIFICATION_FILE = "verification.json"
 
 
 def neighbours(spec: JobSpec, design: np.ndarray, step: float) -> tuple[list[dict], list[dict]]:
-    """(feasible steps, skipped steps) of each free parameter by +-step x its extent in the feasible set."""
-    feasible = spec.study.feasible_set()
+    """(steps to evaluate, skipped steps) of each free parameter by +-step x its extent in the feasible set. A step
+    that leaves the feasible set is evaluated as its mirror (`StudyConfig.mirror`: the same swimmer read from its
+    other end) when that is in the set, since a bound such as ref3's A2 <= A1 only keeps one of each mirrored pair:
+    beyond it lies the same gait swimming the other way. It is skipped otherwise (the optimum lies on a bound)."""
+    study = spec.study
+    feasible = study.feasible_set()
     kept, skipped = [], []
-    for j, name in enumerate(spec.study.names):
+    for j, name in enumerate(study.names):
         for sign in (1.0, -1.0):
             x = np.array(design, dtype=float)
             x[j] += sign * step * feasible.extent[j]
-            entry = {"parameter": name, "step": float(sign * step * feasible.extent[j]), "design": [float(v) for v in x]}
-            (kept if bool(feasible.contains(x)) else skipped).append(entry)
+            stepped = [float(v) for v in x]
+            entry = {"parameter": name, "step": float(sign * step * feasible.extent[j]), "stepped": stepped}
+            mirrored = None if bool(feasible.contains(x)) else study.mirror(x)
+            if bool(feasible.contains(x)) or mirrored is not None:
+                kept.append({**entry, "design": stepped if mirrored is None else [float(v) for v in mirrored],
+                             "mirrored": mirrored is not None})
+            else:
+                skipped.append({**entry, "design": stepped})
     return kept, skipped
+
+
+def best_stored(store: Store, spec: JobSpec, fidelity: str) -> tuple[dict | None, int]:
+    """(the best evaluation, how many were looked at) of every design of the job's study that the store holds on
+    `fidelity` with the job's options and case, whichever job computed it, by the current solver, scored by the
+    study's own objective; the best as {design, params, objective, record}."""
+    study = spec.study
+    options = json.dumps(spec.evaluation_options(fidelity), sort_keys=True)
+    feasible = study.feasible_set()
+    best, seen = None, 0
+    for body, gait, record in store.results_on(fidelity, options, study.case.cycles):
+        try:
+            pair = BodyConfig.from_dict(body), GaitConfig.from_dict(gait)
+            x = study.design_of(*pair)
+            if not bool(feasible.contains(x)) or study.configs(x) != pair:
+                continue  # another swimmer, or outside this study
+        except ConfigError:
+            continue
+        seen += 1
+        record = rescored(record, study.objective)
+        value = study.objective.value(record)
+        if value is not None and (best is None or value > best["objective"]):
+            best = {"design": [float(v) for v in x], "params": study.values(x), "objective": value, "record": record}
+    return best, seen
+
+
+def found_by(store: Store, design: list[float], fidelity: str) -> dict | None:
+    """The first job of the store whose history evaluated `design` on `fidelity`: {job, evaluation, objective} (None:
+    no job did; an earlier verification's neighbour)."""
+    for job in store.jobs():
+        for e in store.events(job["id"]):
+            if e["type"] == "evaluation" and e["fidelity"] == fidelity and [float(v) for v in e["design"]] == design:
+                return {"job": job["id"], "evaluation": e["id"], "objective": e["objective"]}
+    return None
 
 
 def verify_job(job_dir: str | Path, grid: str = "paper", step: float = 0.05, periodic_tol: float = 0.01,
                workers: int | None = None) -> dict[str, Any]:
-    """Verify the best target-task evaluation of the job in `job_dir`; the verification is also written to
+    """Verify the optimum of the job in `job_dir`'s study: the best design of the study that the store holds on the
+    grid of the job's target task (the job's own best, unless another search of the same preset, or an earlier
+    verification's neighbour, found a better one there); the verification is also written to
     `job_dir/verification.json`."""
     check_number("step", step, lo=0.0, hi=0.5, lo_open=True)
     check_number("periodic_tol", periodic_tol, lo=0.0, lo_open=True)
@@ -62,22 +116,30 @@ def verify_job(job_dir: str | Path, grid: str = "paper", step: float = 0.05, per
     workspace, _ = workspace_of(job_dir)
     store = Store(workspace)
     try:
-        fine = _evaluate(store, spec, grid, [best["design"]], workers)[0]
-        kept, skipped = neighbours(spec, np.array(best["design"]), step)
-        centre, *around = _evaluate(store, spec, search_grid, [best["design"]] + [n["design"] for n in kept], workers)
+        own = _evaluate(store, spec, search_grid, [best["design"]], workers)[0]  # by this solver (served, usually)
+        known, _ = best_stored(store, spec, search_grid)
+        chosen = known or {"design": best["design"], "params": best["params"], "record": own}
+        kept, skipped = neighbours(spec, np.array(chosen["design"]), step)
+        around = _evaluate(store, spec, search_grid, [n["design"] for n in kept], workers)
+        for entry, record in zip(kept, around):
+            entry.update(objective=objective.value(record), status=record["status"])
+        reference = objective.value(chosen["record"])
+        better = [n for n in kept if n["objective"] is not None and (reference is None or n["objective"] > reference)]
+        local = reference is not None and not better and all(n["status"] == STATUS_OK for n in kept)
+        # the finer grid only for a local optimum: otherwise verifying again checks the neighbour that improved
+        fine = _evaluate(store, spec, grid, [chosen["design"]], workers)[0] if local else None
+        source = found_by(store, chosen["design"], search_grid)
+        _, looked_at = best_stored(store, spec, search_grid)  # the designs of the study stored there, neighbours too
     finally:
         store.close()
-    for entry, record in zip(kept, around):
-        entry.update(objective=objective.value(record), status=record["status"])
-    reference = objective.value(centre)
-    better = [n for n in kept if n["objective"] is not None and (reference is None or n["objective"] > reference)]
     result = {
-        "design": best["design"], "params": best["params"], "objective_kind": objective.kind,
-        "search": _grid_summary(search_grid, best["metrics"], best["objective"], objective, periodic_tol),
-        "verify": _grid_summary(grid, fine, objective.value(fine), objective, periodic_tol),
+        "design": chosen["design"], "params": chosen["params"], "objective_kind": objective.kind,
+        "found_by": source, "job_best": {"design": best["design"], "objective": objective.value(own)},
+        "search": _grid_summary(search_grid, chosen["record"], reference, objective, periodic_tol),
+        "verify": None if fine is None else _grid_summary(grid, fine, objective.value(fine), objective, periodic_tol),
         "local": {"grid": search_grid, "step": step, "centre": reference, "neighbours": kept, "skipped": skipped,
-                  "local_optimum": reference is not None and not better and all(n["status"] == STATUS_OK for n in kept),
-                  "improving": [n["parameter"] for n in better]},
+                  "local_optimum": local, "improving": [n["parameter"] for n in better]},
+        "store": {"grid": search_grid, "evaluations": looked_at},
     }
     (Path(job_dir) / VERIFICATION_FILE).write_text(json.dumps(result, indent=2) + "\n")
     return result

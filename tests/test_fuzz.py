@@ -164,6 +164,7 @@ optimize_options = st.sampled_from([
     ("--fidelity", st.sampled_from(["surrogate", "", "nope"])),
     ("--middle-grid", st.sampled_from(["", "nope", "surrogate", "coarse"])), ("--middle-updates", small),
     ("--target-patience", small), ("--target-min-gain", numbers.map(str)),
+    ("--start-at", st.one_of(st.text(max_size=12), numbers.map(lambda v: f"A1={v}"))),
     ("--preset", st.sampled_from(["", ".", "testA", "nope", "x" * 5000]))])
 
 

@@ -550,3 +550,30 @@ def test_an_export_names_no_path_of_the_job_directory(tmp_path):
     event["metrics"]["frames_file"] = str(tmp_path / "j" / "frames" / "0123")
     exported = gait_file(load_preset("testA"), event, 0, {"coarse": 1}).to_dict()
     assert "frames_file" not in exported["metrics"] and str(tmp_path) not in json.dumps(exported)
+
+
+@pytest.mark.parametrize("optimizer", ["ppo", "cmaes"])
+def test_a_search_started_at_a_design_samples_around_it_and_resumes_the_same(tmp_path, optimizer):
+    """`start_design` (swimopt optimize --start-at): the first phase's policy (PPO) or search distribution (CMA-ES)
+    is centred on the design, on a face of the set too (A2 = A1), so its first candidates lie around it rather
+    than around the set's middle; the spec keeps it (JSON) and an interrupted job resumes to the same history."""
+    from swimopt.optim.optimizer import start_optimizer
+
+    study = load_preset("ref3")
+    feasible = study.feasible_set()
+    for design in ([0.9478, 0.8302, -1.832], [0.97, 0.97, -4.6], [1.0, 0.0, 0.0]):
+        opt = start_optimizer(optimizer, feasible, 8, seed=0, centre=design)
+        assert opt.mean_design() == pytest.approx(design, abs=1e-9) and opt.alpha() == 1.0
+    start = (0.9478, 0.8302, -1.832)
+    js = JobSpec(study=study, strategy="source" if optimizer == "ppo" else "cmaes", target_grid="surrogate",
+                 updates=3, target_updates=3, start_design=start)
+    assert JobSpec.from_dict(json.loads(json.dumps(js.to_dict()))) == js
+    whole = run_job(js, tmp_path / "a" / "job")
+    first = np.array([e["design"] for e in read_history(tmp_path / "a" / "job") if e["type"] == "evaluation"][:8])
+    middle = feasible.map_numpy(np.zeros(feasible.latent_dim))
+    distance = lambda x: np.abs((first.mean(0) - x) / feasible.extent).max()  # noqa: E731
+    assert distance(np.array(start)) < 0.2 < distance(middle)
+    with pytest.raises(KeyboardInterrupt):
+        run_job(js, tmp_path / "b" / "job", reporter=CrashAfter(12))
+    assert run_job(None, tmp_path / "b" / "job", resume=True).status == whole.status == "finished"
+    assert comparable(read_history(tmp_path / "b" / "job")) == comparable(read_history(tmp_path / "a" / "job"))

@@ -307,12 +307,14 @@ def test_studies_results_tabulates_each_optimum_and_compares_the_presets(tmp_pat
 
 
 def test_verify_then_ship_an_optimum(tmp_path):
-    """The verification end to end on a real fluid run: a surrogate search's best design re-evaluated on `coarse`
-    (2 periods), its neighbours on the search grid, all through the store; shipping refuses an optimum that is not
-    periodic and writes the gait file with the verification in its provenance once it passes."""
+    """The verification end to end on a real fluid run: a surrogate search's best design, its neighbours on the
+    search grid, all through the store; while a neighbour improves on it, verifying again checks that neighbour
+    (climbing to a local optimum, nothing evaluated on the finer grid meanwhile); the local optimum is re-evaluated
+    on `coarse` (2 periods); shipping refuses an optimum that is not periodic and writes the gait file with the
+    verification in its provenance once it passes."""
 
     from swimopt.optim.environments import make_environment
-    from swimopt.optim.paper_studies import ship
+    from swimopt.optim.paper_studies import results_table, ship
     from swimopt.optim.store import Store
     from swimopt.optim.verify import verify_job
 
@@ -320,38 +322,50 @@ def test_verify_then_ship_an_optimum(tmp_path):
     study = load_preset("testA").with_objective("efficiency")
     study = replace(study, case=replace(study.case, cycles=2))
     job_dir = tmp_path / "ws" / plan.name
-    run_job(JobSpec(study=study, strategy="target", target_grid="surrogate", target_updates=30, target_patience=30),
+    run_job(JobSpec(study=study, strategy="target", target_grid="surrogate", target_updates=12, target_patience=30),
             job_dir)
     check = verify_job(job_dir, grid="coarse", step=0.05, workers=1)
     best = max((e for e in read_history(job_dir) if e["type"] == "evaluation"), key=lambda e: e["objective"])
     assert check["design"] == best["design"] and check["search"]["objective"] == best["objective"]
+    assert check["found_by"] == {"job": plan.name, "evaluation": best["id"], "objective": best["objective"]}
+    feasible = study.feasible_set()
+    env = make_environment("surrogate", study.case, study.objective)
+    climbed = 0
+    while True:
+        for n in check["local"]["neighbours"] + check["local"]["skipped"]:
+            j = study.names.index(n["parameter"])
+            delta = np.array(n["stepped"]) - np.array(check["design"])
+            assert abs(delta[j]) == pytest.approx(0.05 * feasible.extent[j]) and np.count_nonzero(delta) == 1
+        for n in check["local"]["neighbours"]:
+            assert feasible.contains(np.array(n["design"]))
+            assert n["objective"] == pytest.approx(study.objective.value(env.evaluate([study.configs(n["design"])])[0]))
+        assert not any(feasible.contains(np.array(n["design"])) for n in check["local"]["skipped"])
+        assert not any(n["mirrored"] for n in check["local"]["neighbours"])  # testA fixes phi2: no mirror in its set
+        improving = [n for n in check["local"]["neighbours"] if n["objective"] > check["local"]["centre"]]
+        assert check["local"]["local_optimum"] == (not improving)
+        assert check["local"]["improving"] == [n["parameter"] for n in improving]
+        if check["local"]["local_optimum"]:
+            break
+        assert check["verify"] is None  # no fluid run for a design that is not a local optimum
+        again = verify_job(job_dir, grid="coarse", step=0.05, workers=1)
+        assert again["design"] == max(improving, key=lambda n: n["objective"])["design"]
+        assert again["found_by"] is None and again["local"]["centre"] > check["local"]["centre"]
+        check, climbed = again, climbed + 1
+        assert climbed < 40
     fine = check["verify"]
     assert fine["grid"] == "coarse" and fine["status"] == "ok" and fine["metrics"]["cycles"] == 2
     assert fine["objective"] == study.objective.value(fine["metrics"]) and fine["last_change"] is not None
-    feasible = study.feasible_set()
-    env = make_environment("surrogate", study.case, study.objective)
-    for n in check["local"]["neighbours"] + check["local"]["skipped"]:
-        j = study.names.index(n["parameter"])
-        delta = np.array(n["design"]) - np.array(best["design"])
-        assert abs(delta[j]) == pytest.approx(0.05 * feasible.extent[j]) and np.count_nonzero(delta) == 1
-    for n in check["local"]["neighbours"]:
-        assert feasible.contains(np.array(n["design"]))
-        assert n["objective"] == pytest.approx(study.objective.value(env.evaluate([study.configs(n["design"])])[0]))
-    assert not any(feasible.contains(np.array(n["design"])) for n in check["local"]["skipped"])
-    improving = [n["parameter"] for n in check["local"]["neighbours"] if n["objective"] > best["objective"]]
-    assert check["local"]["local_optimum"] == (not improving) and check["local"]["improving"] == improving
-    # the results table: the search's best on the surrogate, and the same design re-evaluated in the fluid
-    from swimopt.optim.paper_studies import results_table
+    # the results table: the search's best on the surrogate, the design verified, re-evaluated in the fluid
     store = Store(tmp_path / "ws", readonly=True)
-    search_row, verified_row = results_table(store, plan, tmp_path / "ws")
+    rows = results_table(store, plan, tmp_path / "ws")
     store.close()
-    assert (search_row["stage"], search_row["fidelity"]) == ("search", "surrogate")
-    assert search_row["efficiency"] == best["objective"] and search_row["params"] == best["params"]
-    assert (verified_row["stage"], verified_row["fidelity"]) == ("verified", "coarse")
-    assert verified_row["params"] == best["params"] and verified_row["efficiency"] == fine["metrics"]["efficiency"]
+    assert [(r["stage"], r["fidelity"]) for r in rows] == [("search", "surrogate")] + (
+        [("best stored", "surrogate")] if climbed else []) + [("verified", "coarse")]
+    assert rows[0]["efficiency"] == best["objective"] and rows[0]["params"] == best["params"]
+    assert rows[-1]["params"] == check["params"] and rows[-1]["efficiency"] == fine["metrics"]["efficiency"]
     # in the viscous fluid the hinges' net work is the positive work less what the fluid gives back
-    assert verified_row["work"] == pytest.approx(verified_row["positive_work"] + verified_row["negative_work"])
-    assert 0.0 <= verified_row["returned"] < 1.0
+    assert rows[-1]["work"] == pytest.approx(rows[-1]["positive_work"] + rows[-1]["negative_work"])
+    assert 0.0 <= rows[-1]["returned"] < 1.0
     n_results = Store(tmp_path / "ws").count_results()
     assert verify_job(job_dir, grid="coarse", workers=1) == check  # a repeated verification is served by the store
     assert Store(tmp_path / "ws").count_results() == n_results
@@ -361,16 +375,79 @@ def test_verify_then_ship_an_optimum(tmp_path):
     with pytest.raises(ConfigError, match="not periodic at coarse"):
         ship(plan, tmp_path / "ws", tmp_path / "shipped")
     check = verify_job(job_dir, grid="coarse", periodic_tol=1e9, workers=1)
-    if not check["local"]["local_optimum"]:
-        with pytest.raises(ConfigError, match="not a local optimum"):
-            ship(plan, tmp_path / "ws", tmp_path / "shipped")
-        return
     gf = GaitFile.read(ship(plan, tmp_path / "ws", tmp_path / "shipped"))
     assert gf.provenance["study"] == plan.name and gf.provenance["verification"]["grid"] == "coarse"
     assert gf.provenance["verification"]["objective"] == fine["objective"]
-    assert gf.objective.value(gf.metrics) == best["objective"]
-    assert gf.provenance["search"]["updates"] == {"target": 30}  # the search's plan, from its job
+    assert gf.objective.value(gf.metrics) == check["local"]["centre"] and gf.provenance["found_by"] == check["found_by"]
+    assert study.design_of(gf.body, gf.gait).tolist() == check["design"]
+    assert gf.provenance["search"]["updates"] == {"target": 12}  # the search's plan, from its job
     assert gf.provenance["search"]["target_patience"] == 30
+
+
+def test_a_step_across_ref3s_symmetry_bound_is_evaluated_as_its_mirror_and_the_stores_best_design_is_verified(
+        tmp_path, monkeypatch, capsys):
+    """ref3's surrogate optimum lies by A2 = A1; a step of A1 below A2 leaves the set, and beyond that bound lies the
+    same gait read from the other end: the verification evaluates its mirror (A2, A1, -2 pi - phi2), whose objective
+    is the stepped design's own. The design verified is the best of the study the store holds on the search grid:
+    once a better one is stored (whoever computed it), a verification made before it cannot ship, and verifying
+    again checks the better design."""
+    from swimopt.optim.backends import EnvSpec, make_backend
+    from swimopt.optim.environments import make_environment
+    from swimopt.optim.jobs.runner import evaluate_designs
+    from swimopt.optim.store import Store
+    from swimopt.optim.verify import verify_job
+
+    plan = PaperStudy("ref3", "efficiency", verify_grid="coarse")
+    study = load_preset("ref3").with_objective("efficiency")
+    study = replace(study, case=replace(study.case, cycles=2))
+    job_dir = tmp_path / "ws" / plan.name
+    spec = JobSpec(study=study, strategy="target", target_grid="surrogate", target_updates=40)
+    run_job(spec, job_dir)
+    check = verify_job(job_dir, grid="coarse", workers=1, periodic_tol=1e9)
+    env = make_environment("surrogate", study.case, study.objective)
+    mirrored = [n for n in check["local"]["neighbours"] if n["mirrored"]]
+    assert mirrored and {(n["parameter"], n["step"] > 0) for n in mirrored} <= {("A1", False), ("A2", True)}
+    for n in mirrored:
+        assert not study.feasible_set().contains(np.array(n["stepped"]))
+        assert n["design"] == pytest.approx(study.mirror(n["stepped"]), abs=0)
+        unfolded = study.objective.value(env.evaluate([study.configs(n["stepped"])])[0])
+        assert n["objective"] == pytest.approx(unfolded, rel=1e-6)
+    # the design verified is the best the store held (the search's own); its neighbours are in the store now
+    searched = [e["objective"] for e in read_history(job_dir) if e["type"] == "evaluation"]
+    assert check["store"]["grid"] == "surrogate" and check["local"]["centre"] == max(searched)
+    assert check["found_by"]["job"] == plan.name and check["found_by"]["objective"] == max(searched)
+
+    # a better design enters the store, by no job: the best of a sample around the surrogate's optimum (ref3's
+    # surrogate phase found F_eta 0.197 at A1 = 0.995, A2 = 0.980, phi2 = -2.25; docs/studies.md)
+    rng = np.random.default_rng(1)
+    sample = [x for x in rng.uniform([0.98, 0.96, -2.3], [1.0, 0.99, -2.2], (200, 3)) if x[1] <= x[0]]
+    values = [study.objective.value(r) for r in env.evaluate([study.configs(x) for x in sample])]
+    better = [float(v) for v in sample[int(np.argmax(values))]]
+    assert max(values) > max([check["local"]["centre"]] + [n["objective"] for n in check["local"]["neighbours"]])
+    store = Store(tmp_path / "ws")
+    options = spec.evaluation_options("surrogate")
+    backend = make_backend("local", EnvSpec("surrogate", study.case.to_dict(), study.objective.to_dict(), options))
+    evaluate_designs(store, backend, study, "surrogate", options, [better])
+    store.close()
+    # a verification made before it is stale: shipping is refused, naming the better design
+    with pytest.raises(ConfigError, match="store holds a better design on surrogate than the one verified "
+                                          r"\(A1 = .* scores .*\): verify it again"):
+        ship(plan, tmp_path / "ws", tmp_path / "shipped")
+    capsys.readouterr()
+    assert main(["studies", "--workspace", str(tmp_path / "ws")]) == 0  # the listing says so too
+    listing = capsys.readouterr().out
+    assert "verification: " in listing and "the store holds a better design on surrogate than the one" in listing
+    again = verify_job(job_dir, grid="coarse", workers=1, periodic_tol=1e9)
+    assert again["design"] == better and again["found_by"] is None and again["local"]["centre"] == max(values)
+    assert {n["parameter"] for n in again["local"]["neighbours"] + again["local"]["skipped"]} == set(study.names)
+    monkeypatch.setattr(studies_cli, "get_study", lambda name: plan)  # this plan verifies on coarse, not paper
+    capsys.readouterr()
+    assert main(["studies", "verify", plan.name, "--workspace", str(tmp_path / "ws"), "--workers", "1"]) == 0
+    out = capsys.readouterr().out
+    assert f"design: A1 = {better[0]:.4g}, A2 = {better[1]:.4g}, phi2 = {better[2]:.4g} scores {max(values):.6g} " \
+           "on surrogate, the best of" in out
+    assert "(evaluated by no search: a verification's neighbour; the search's own best scores " \
+           f"{max(searched):.6g})" in out
 
 
 def test_a_verification_after_a_solver_change_compares_the_neighbours_with_the_centre_on_the_new_solver(
@@ -404,7 +481,7 @@ def test_a_verification_after_a_solver_change_compares_the_neighbours_with_the_c
     monkeypatch.setattr(backends.InlineBackend, "map", scaled)
     monkeypatch.setattr(store_module, "solver_fingerprint", lambda: "a newer solver")
     after = verify_job(job_dir, grid="coarse", workers=1)
-    assert after["search"]["objective"] == before["search"]["objective"]  # what the search saw
+    assert after["design"] == before["design"] and after["search"]["objective"] == after["local"]["centre"]
     assert after["local"]["centre"] == pytest.approx(factor * local["centre"], rel=1e-12)
     assert all(n["objective"] > before["search"]["objective"] for n in after["local"]["neighbours"])
     assert after["local"]["improving"] == local["improving"]

@@ -166,6 +166,35 @@ def test_the_runner_keys_every_result_by_this_solver(good_store):
     store.close()
 
 
+def test_a_stored_result_is_served_with_the_asking_studys_speed_score(good_store, tmp_path):
+    """W_target and the penalty are no part of an evaluation's key: a speed study with another W_target that asks
+    for designs already in the store is served them (nothing computed again) with its own F_U = U_t - 10 (W_tot -
+    W_target)^2 (Eq. 22), and a study with the stored W_target gets the stored value back exactly."""
+    import numpy as np
+
+    from swimopt.optim.backends import EnvSpec, make_backend
+    from swimopt.optim.jobs.runner import evaluate_designs
+
+    shutil.copytree(good_store, tmp_path / "ws")
+    store = Store(tmp_path / "ws")
+    stored = [(json.loads(g), json.loads(m)) for g, m in store.db.execute("SELECT gait, metrics FROM results")]
+    for w_target in (0.5, 24.0):
+        study = SPEC.study.with_objective("speed", w_target=w_target)
+        designs = [[g["amplitudes"][0], g["amplitudes"][1]] for g, _ in stored]
+        options = SPEC.evaluation_options("surrogate")
+        backend = make_backend("local", EnvSpec("surrogate", study.case.to_dict(), study.objective.to_dict(), options))
+        n = store.count_results()
+        served = evaluate_designs(store, backend, study, "surrogate", options, designs)
+        assert store.count_results() == n and all(r["cached"] for r in served)
+        for (_, before), record in zip(stored, served):
+            excess = max(before["work"] - w_target, 0.0)
+            assert record["speed_score"] == pytest.approx(before["speed"] - 10.0 * excess**2, rel=1e-12)
+            if w_target == 24.0:
+                assert record["speed_score"] == before["speed_score"]
+        assert w_target == 24.0 or any(np.greater(r["work"], w_target) for r in served)
+    store.close()
+
+
 @pytest.mark.parametrize("payload", ["{garbage", "[]", '{"a": 1}',
                                      '{"seq": 1, "counts": {}, "best": null, "total_updates": 1, "phase_index": 0, '
                                      '"phase_complete": false, "optimizer": {"bad": 1}}'])

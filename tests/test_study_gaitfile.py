@@ -57,6 +57,35 @@ def test_eq5_phase_ordering_is_enforced():
     assert phases.min() == pytest.approx(-2 * math.pi) and phases.max() == pytest.approx(0.0)
 
 
+def test_a_design_and_its_mirror_are_the_same_swimmer_read_from_its_other_end():
+    """ref3's A2 <= A1 keeps one of each pair (A1, A2, phi2), (A2, A1, -2 pi - phi2): the mirror of a design beyond
+    that bound is the same gait in the set (closed form), var3's end links swap with it, and a study whose fixed
+    values the mirror would change (testA's phi2 = -pi/2) has none. The potential-flow surrogate, periodic from the
+    start, gives both the same speed and work: the same shapes at every instant, started at another phase."""
+    from hypothesis import given, settings, strategies as st
+
+    from swimopt.optim.environments import make_environment
+
+    ref3, var3, test_a = load_preset("ref3"), load_preset("var3"), load_preset("testA")
+    env = make_environment("surrogate", ref3.case, ref3.objective)
+
+    @settings(max_examples=25, deadline=None)
+    @given(a1=st.floats(0.05, 0.95), gap=st.floats(0.01, 0.5), phi2=st.floats(-2 * math.pi + 1e-3, -1e-3))
+    def check(a1, gap, phi2):
+        x = np.array([a1, min(a1 + gap, 1.0), phi2])  # A2 > A1: outside ref3's set
+        m = ref3.mirror(x)
+        assert m == pytest.approx([x[1], x[0], -2 * math.pi - phi2], abs=1e-12)
+        assert ref3.feasible_set().contains(m) and ref3.mirror(m) is None  # a feasible design's mirror is not
+        here, there = env.evaluate([ref3.configs(x), ref3.configs(m)])
+        assert there["speed"] == pytest.approx(here["speed"], rel=1e-9, abs=1e-12)
+        assert there["work"] == pytest.approx(here["work"], rel=1e-6)
+
+    check()
+    x = np.array([0.6, 0.9, -4.2, 0.8, 1.3])  # A2 > A1; L1 = 0.8, L3 = 1.3 (L2 = 0.9)
+    assert var3.mirror(x) == pytest.approx([0.9, 0.6, 4.2 - 2 * math.pi, 1.3, 0.8], abs=1e-12)
+    assert test_a.mirror(np.array([0.5, 0.9])) is None
+
+
 def test_preset_round_trips_and_rejects_bad_fields():
     study = load_preset("var3")
     again = StudyConfig.from_dict(json.loads(json.dumps(study.to_dict())))

@@ -98,7 +98,7 @@ def joint_power_figure(study, events: list[dict], path: Path, verification: dict
     optimum re-evaluated on the verification's grid (`verification`: the study's verification.json)."""
     panels = [(f"{f}: evaluation {e['id']}", e["design"], e["params"], e["metrics"])
               for f, e in best_by(events, "fidelity").items() if f != "surrogate" and e["metrics"].get("joint_power")]
-    if verification and verification["verify"]["metrics"].get("joint_power"):
+    if verification and verification["verify"] and verification["verify"]["metrics"].get("joint_power"):
         panels.append((f"{verification['verify']['grid']}: the {verification['search']['grid']} optimum verified",
                        verification["design"], verification["params"], verification["verify"]["metrics"]))
     if not panels:
@@ -216,6 +216,8 @@ def main() -> None:
             figure = convergence_figure(study.name, study.objective, events,
                                         Path(args.out) / f"{study.name}-convergence.png")
             verification = read_verification(workspace / study.name)
+            if verification is not None and verification["verify"] is None:
+                verification = None  # not a local optimum yet: nothing evaluated on the verification's grid
             power = joint_power_figure(study, events, Path(args.out) / f"{study.name}-joint-power.png", verification)
             done = dict(progress["evaluations"])
             if verification:  # the optimum once on the verification's grid, outside the search's own evaluations

@@ -26,7 +26,7 @@ from swimopt.optim.optimizer import Optimizer, restore_optimizer, start_optimize
 from swimopt.optim.store import CheckpointError, Store, checkpoint_error, evaluation_key
 from swimopt.optim.study import StudyConfig
 from swimopt.solver.errors import ConfigError
-from swimopt.solver.metrics import failed_record
+from swimopt.solver.metrics import STATUS_OK, ObjectiveConfig, failed_record, speed_score
 
 
 class Reporter(Protocol):
@@ -198,7 +198,8 @@ class JobRunner:
     def _new_optimizer(self, index: int, phase: Phase, previous: Optimizer | None) -> Optimizer:
         seed = int(np.random.SeedSequence([self.spec.seed, index]).generate_state(1, dtype=np.uint64)[0] % 2**62)
         return start_optimizer(phase.optimizer, self.feasible, self.spec.population_size,
-                               self.spec.seed if index == 0 else seed, phase.start, previous)
+                               self.spec.seed if index == 0 else seed, phase.start, previous,
+                               self.spec.start_design if index == 0 else None)
 
     def _optimizer_from_state(self, index: int, state: dict) -> Optimizer:
         return restore_optimizer(self.phases[index].optimizer, self.feasible, self.spec.population_size, state)
@@ -328,7 +329,7 @@ def evaluate_designs(store: Store, backend, study: StudyConfig, fidelity: str, o
     misses = []
     for i, row in enumerate(rows):
         if row is not None and row[0] in stored:
-            records[i] = {**stored[row[0]], "cached": True}
+            records[i] = {**rescored(stored[row[0]], study.objective), "cached": True}
         elif row is not None:
             misses.append(i)
     batched, fresh = backend.name == "inline", []
@@ -341,6 +342,21 @@ def evaluate_designs(store: Store, backend, study: StudyConfig, fidelity: str, o
     if batched:
         store.put_results(fresh)
     return records  # type: ignore[return-value]
+
+
+def rescored(record: dict, objective: ObjectiveConfig) -> dict:
+    """A stored record with its speed score (Eq. 22, and every period's) computed for `objective`: W_target and the
+    penalty are no part of an evaluation's key, so a record stored by a study with another W_target is served with
+    this study's score (`work` and the periods' `net_work` are the W_tot the solver scored)."""
+    if record.get("status") != STATUS_OK:
+        return record
+    out = {**record, "speed_score": float(speed_score(record["speed"], record["work"], objective))}
+    if "per_cycle" in record:
+        cycles = record["per_cycle"]
+        out["per_cycle"] = {**cycles, "speed_score": [
+            None if u is None or w is None else float(speed_score(u, w, objective))
+            for u, w in zip(cycles["speed"], cycles["net_work"])]}
+    return out
 
 
 def _raise_cancelled(signum, frame):

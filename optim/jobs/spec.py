@@ -13,12 +13,15 @@ Strategies (paper Sec. II.D.2, Fig. 3, appendix C):
   are cheap, so that fewer are needed on the target grid.
 
 A target phase runs its budget of updates, or, with `target_patience`, ends once its best objective has not risen
-by more than `target_min_gain` (relative) over that many updates (`plateaued`).
+by more than `target_min_gain` (relative) over that many updates (`plateaued`). With `start_design` the first phase
+searches around that design instead of the feasible set's middle (`target`: refine a known design in the fluid).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
 from typing import Any, Mapping, Sequence
+
+import numpy as np
 
 from swimopt.optim.backends import BACKENDS
 from swimopt.optim.environments import fidelities, fidelity_options
@@ -45,6 +48,7 @@ class JobSpec:
     middle_updates: int = 30  # chain: budget of updates on the middle grid
     target_patience: int | None = None  # the target phase ends once its best has not risen in this many updates
     target_min_gain: float = 1e-3  # ... by more than this fraction (None patience: the phase runs its budget)
+    start_design: tuple[float, ...] | None = None  # the first phase searches around it (None: the set's middle)
     spread_tol: float = 1e-3  # a phase ends early once the policy's design-space spread is below this
     backend: str = "local"
     address: str | None = None
@@ -82,8 +86,22 @@ class JobSpec:
             check_int("workers", self.workers, lo=1, hi=4096)
         if self.eval_timeout_s is not None:
             check_number("eval_timeout_s", self.eval_timeout_s, lo=0.0, lo_open=True)
+        if self.start_design is not None:
+            object.__setattr__(self, "start_design", self._checked_start(self.start_design))
         stop = PeriodicStop.parse(self.until_periodic)  # a tolerance or a partial object: stored in full
         object.__setattr__(self, "until_periodic", None if stop is None else stop.to_dict())
+
+    def _checked_start(self, design: Any) -> tuple[float, ...]:
+        names = self.study.names
+        if isinstance(design, (str, bytes)) or not isinstance(design, Sequence) or len(design) != len(names):
+            raise ConfigError("start_design", design, f"must list {len(names)} values ({', '.join(names)})")
+        values = tuple(check_number(f"start_design.{n}", v) for n, v in zip(names, design))
+        feasible = self.study.feasible_set()
+        if not bool(feasible.contains(np.array(values))):
+            rows = ", ".join(self.study.constraints) or "the parameters' bounds"
+            raise ConfigError("start_design", dict(zip(names, values)), f"must lie in the study's feasible set ({rows}"
+                              f"; bounds {', '.join(f'{p[0]} in [{p[1]}, {p[2]}]' for p in self.study.parameters)})")
+        return values
 
     @property
     def population_size(self) -> int:
