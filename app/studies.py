@@ -171,8 +171,8 @@ def _verify(args: argparse.Namespace) -> int:
           f"designs there ({where}" + ("" if own["design"] == check["design"] else
                                        f"; the search's own best scores {own['objective']:.6g}") + ")")
     if check["verify"] is None:
-        print(f"{study.verify_grid:9s} not evaluated: not a local optimum on {check['search']['grid']}; swimopt studies "
-              f"verify {study.name} again checks the neighbour that improved on it")
+        print(f"{study.verify_grid:9s} not evaluated: not a local optimum on {check['search']['grid']}; "
+              f"swimopt studies verify {study.name} again checks the neighbour that improved on it")
     for part in [p for p in (check["search"], check["verify"]) if p is not None]:
         change = "-" if part["last_change"] is None else f"{part['last_change']:.2%}"
         print(f"{part['grid']:9s} objective {part['objective']:.6g}, last-period change {change}, "

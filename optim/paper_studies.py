@@ -210,10 +210,9 @@ def result_row(stage: str, source: str, fidelity: str, params: dict[str, float],
                metrics: dict[str, Any]) -> dict[str, Any]:
     """One row of a results table: the stage (`search`: the best of the search on a grid; `best stored`: the design
     the verification took, found on the target grid by another job; `verified`: the verified design re-evaluated on
-    the verification grid), where the design comes from, the grid of its metrics, the
-    free parameters, U_t, W_tot, the positive and negative work of P_tot, F_eta, F_U, and `returned`: the share of
-    the positive work that the fluid gives back, |W-| / W+ (0 when P_tot is never negative; 1 for the surrogate's
-    perfect fluid)."""
+    the verification grid), where the design comes from, the grid of its metrics, the free parameters, U_t, W_tot,
+    the positive and negative work of P_tot, F_eta, F_U, and `returned`: the share of the positive work that the
+    fluid gives back, |W-| / W+ (0 when P_tot is never negative; 1 for the surrogate's perfect fluid)."""
     row = {"stage": stage, "source": source, "fidelity": fidelity, "params": dict(params),
            **{k: float(metrics[k]) for k in RESULT_METRICS}}
     row["returned"] = -row["negative_work"] / row["positive_work"] if row["positive_work"] > 0 else None
@@ -260,9 +259,9 @@ def design_text(best: dict) -> str:
 
 def verification_status(store: Store, study: PaperStudy, workspace: str | Path) -> dict[str, Any] | None:
     """The study's verification in the workspace as it stands (None: not verified): the design, where it was found,
-    whether it is a local optimum, its objective on the verification grid (None until it is one), and `stale`: why the verification no
-    longer holds (None while it does): made by an older swimopt, or the store holds a better design on the search
-    grid since."""
+    whether it is a local optimum, its objective on the verification grid (None until it is one), and `stale`: why
+    the verification no longer holds (None while it does): made by an older swimopt, or the store holds a better
+    design on the search grid since."""
     check = read_verification(Path(workspace) / study.name)
     if check is None:
         return None
