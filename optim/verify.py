@@ -55,8 +55,9 @@ def neighbours(spec: JobSpec, design: np.ndarray, step: float) -> tuple[list[dic
             x[j] += sign * step * feasible.extent[j]
             stepped = [float(v) for v in x]
             entry = {"parameter": name, "step": float(sign * step * feasible.extent[j]), "stepped": stepped}
-            mirrored = None if bool(feasible.contains(x)) else study.mirror(x)
-            if bool(feasible.contains(x)) or mirrored is not None:
+            inside = bool(feasible.contains(x))
+            mirrored = None if inside else study.mirror(x)
+            if inside or mirrored is not None:
                 kept.append({**entry, "design": stepped if mirrored is None else [float(v) for v in mirrored],
                              "mirrored": mirrored is not None})
             else:
