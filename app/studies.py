@@ -18,9 +18,9 @@ from swimopt.app.progress import ProgressReporter, duration
 from swimopt.optim.gaitfile import GaitFile
 from swimopt.optim.jobs import JobManager, run_job
 from swimopt.optim.jobs.spec import JobSpec, plan_changes
-from swimopt.optim.paper_studies import (STRATEGY_COMPARISONS, STUDIES, PaperStudy, compare, design_text, get_study,
-                                         results_table, search_progress, ship, strategy_comparison, study_names,
-                                         verification_status)
+from swimopt.optim.paper_studies import (STRATEGY_COMPARISONS, STUDIES, PaperStudy, comparisons, design_text,
+                                         get_study, results_table, search_progress, ship, strategy_comparison,
+                                         study_names, verification_status)
 from swimopt.optim.verify import verify_job
 from swimopt.optim.store import DB_NAME, Store
 from swimopt.solver.errors import ConfigError, check_int
@@ -221,15 +221,13 @@ def _run(args: argparse.Namespace) -> int:
     return 0 if result.status == "finished" else 1
 
 
-# the comparisons of the parametric study: (study preset, reference preset)
-COMPARISONS = (("var3", "ref3"), ("eq5", "ref3"))
 RESULT_HEADER = ("| study | design | grid | free parameters | U_t | W_tot | W+ | W- | abs(W-) / W+ | F_eta | F_U |\n"
                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
 
 
 def study_results(workspace: Path, names: list[str]) -> dict[str, Any]:
     """Per study its results table (`optim.paper_studies.results_table`), and the comparisons var3 / eq5 against
-    ref3 for each objective on every grid both searches reached."""
+    ref3 for each objective on every grid both studies reached (`optim.paper_studies.comparisons`)."""
     tables: dict[str, list[dict]] = {n: [] for n in names}
     strategies = []
     if (workspace / DB_NAME).exists():
@@ -243,17 +241,7 @@ def study_results(workspace: Path, names: list[str]) -> dict[str, Any]:
                     strategies.append({"study": chain.name, **found})
         finally:
             store.close()
-    comparisons = []
-    for objective in ("efficiency", "speed"):
-        for preset, reference in COMPARISONS:
-            a, b = tables.get(f"{preset}-{objective}", []), tables.get(f"{reference}-{objective}", [])
-            for row in a:
-                ref = next((r for r in b if (r["stage"], r["fidelity"]) == (row["stage"], row["fidelity"])), None)
-                if ref is not None:
-                    comparisons.append({"study": f"{preset}-{objective}", "reference": f"{reference}-{objective}",
-                                        "stage": row["stage"], "fidelity": row["fidelity"],
-                                        "change_percent": compare(row, ref)})
-    return {"workspace": str(workspace), "tables": tables, "comparisons": comparisons, "strategies": strategies}
+    return {"workspace": str(workspace), "tables": tables, "comparisons": comparisons(tables), "strategies": strategies}
 
 
 def _results(args: argparse.Namespace) -> int:
@@ -278,7 +266,8 @@ def _results(args: argparse.Namespace) -> int:
         print("(none yet: a comparison needs both studies' searches to have reached the same grid)")
     for c in out["comparisons"]:
         ch = c["change_percent"]
-        print(f"  {c['study']} against {c['reference']}, {c['stage']} on {c['fidelity']}: "
+        stages = c["stages"][0] if c["stages"][0] == c["stages"][1] else " against ".join(c["stages"])
+        print(f"  {c['study']} against {c['reference']} on {c['fidelity']} ({stages}): "
               f"F_eta {ch['efficiency']:+.1f} %, U_t {ch['speed']:+.1f} %, W_tot {ch['work']:+.1f} %")
     for c in out["strategies"]:
         best_of_all = "none yet" if c["reference"] is None else f"{c['reference']:.6g}"

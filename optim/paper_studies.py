@@ -243,6 +243,41 @@ def results_table(store: Store, study: PaperStudy, workspace: str | Path) -> lis
     return rows
 
 
+# which row of a results table stands for the study's optimum on its grid, when several are on one grid: the design
+# the verification took (the store's best there) over the search's own best
+STAGE_PRECEDENCE = ("verified", "best stored", "search")
+
+
+def optimum_by_grid(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per grid, the row of a results table that stands for the study's optimum there (`STAGE_PRECEDENCE`)."""
+    best: dict[str, dict[str, Any]] = {}
+    for row in rows:
+        held = best.get(row["fidelity"])
+        if held is None or STAGE_PRECEDENCE.index(row["stage"]) < STAGE_PRECEDENCE.index(held["stage"]):
+            best[row["fidelity"]] = row
+    return best
+
+
+# the parametric comparisons of the paper: (study's preset, reference preset), for each objective
+COMPARISONS = (("var3", "ref3"), ("eq5", "ref3"))
+
+
+def comparisons(tables: dict[str, Sequence[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """var3 and eq5 against ref3 for each objective (`COMPARISONS`), on every grid both studies' tables reach, each
+    study represented there by its optimum (`optimum_by_grid`): percentage changes of F_eta, U_t and W_tot."""
+    out = []
+    for objective in ("efficiency", "speed"):
+        for preset, reference in COMPARISONS:
+            name, ref_name = f"{preset}-{objective}", f"{reference}-{objective}"
+            ours, theirs = optimum_by_grid(tables.get(name, [])), optimum_by_grid(tables.get(ref_name, []))
+            for fidelity, row in ours.items():
+                if fidelity in theirs:
+                    out.append({"study": name, "reference": ref_name, "fidelity": fidelity,
+                                "stages": [row["stage"], theirs[fidelity]["stage"]],
+                                "change_percent": compare(row, theirs[fidelity])})
+    return out
+
+
 def compare(row: dict[str, Any], reference: dict[str, Any]) -> dict[str, float]:
     """Percentage changes of F_eta, U_t and W_tot from `reference` to `row` (e.g. var3's optimum against ref3's,
     on the same grid)."""
@@ -300,7 +335,8 @@ def ship(study: PaperStudy, workspace: str | Path, to_dir: str | Path | None = N
     if row is None:
         raise ConfigError("study", study.name, f"has no search in {workspace} (swimopt studies run {study.name})")
     if row["status"] != "finished":
-        then = "wait for it to end" if row["status"] == "running" else f"resume it with swimopt studies run {study.name}"
+        then = ("wait for it to end" if row["status"] == "running"
+                else f"resume it with swimopt studies run {study.name}")
         raise ConfigError("study", study.name, f"search is {row['status']}, not finished: {then}")
     check = read_verification(job_dir)
     if check is None or check["verify"] is not None and check["verify"]["grid"] != study.verify_grid:

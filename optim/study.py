@@ -97,6 +97,9 @@ class StudyConfig:
 
     def design_of(self, body: BodyConfig, gait: GaitConfig) -> np.ndarray:
         """The design vector of a (body, gait) pair: the free parameters read off it."""
+        if body.n_links != self.body.n_links:
+            raise ConfigError("body", f"{body.n_links} links", f"must have the {self.body.n_links} links of "
+                              f"preset {self.name}'s swimmer")
         return np.array([read_value(body, gait, name) for name in self.names])
 
     def mirror(self, x: Sequence[float]) -> np.ndarray | None:

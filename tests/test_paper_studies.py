@@ -300,10 +300,35 @@ def test_studies_results_tabulates_each_optimum_and_compares_the_presets(tmp_pat
     assert main(["studies", "results", "--workspace", str(tmp_path)]) == 0
     text = capsys.readouterr().out
     assert "| ref3-efficiency | best of the search on surrogate" in text and "| eq5-speed | no search" in text
-    assert "var3-efficiency against ref3-efficiency, search on surrogate: F_eta" in text
+    assert "var3-efficiency against ref3-efficiency on surrogate (search): F_eta" in text
     from swimopt.optim.paper_studies import compare
     with pytest.raises(ConfigError, match="fidelity"):
         compare({**rows["var3"], "fidelity": "coarse"}, rows["ref3"])
+
+
+def test_a_comparison_takes_each_studys_optimum_on_the_grid():
+    """On a grid where a study's table has both its search's best and the better design the verification took from
+    the store (another job's), the parametric comparison uses the better one, and the verified design on the
+    verification grid; grids only one of the two studies reached are not compared."""
+    from swimopt.optim.paper_studies import comparisons, result_row
+
+    def row(stage, fidelity, eta, speed, work):
+        metrics = {"speed": speed, "work": work, "positive_work": work, "negative_work": 0.0, "efficiency": eta,
+                   "speed_score": speed}
+        return result_row(stage, "a test", fidelity, {"A1": 0.5}, metrics)
+
+    tables = {"ref3-efficiency": [row("search", "coarse", 0.010, 0.5, 20.0),
+                                  row("search", "default", 0.016, 0.6, 22.0),
+                                  row("best stored", "default", 0.020, 0.8, 32.0),
+                                  row("verified", "paper", 0.018, 0.7, 27.0)],
+              "var3-efficiency": [row("search", "default", 0.024, 0.9, 30.0), row("verified", "paper", 0.027, 1.4, 70.0)],
+              "eq5-efficiency": [row("search", "surrogate", 0.5, 1.0, 2.0)]}
+    found = {(c["study"], c["fidelity"]): c for c in comparisons(tables)}
+    assert set(found) == {("var3-efficiency", "default"), ("var3-efficiency", "paper")}
+    default, paper = found["var3-efficiency", "default"], found["var3-efficiency", "paper"]
+    assert default["stages"] == ["search", "best stored"] and paper["stages"] == ["verified", "verified"]
+    assert default["change_percent"] == pytest.approx({"efficiency": 20.0, "speed": 12.5, "work": -6.25})
+    assert paper["change_percent"] == pytest.approx({"efficiency": 50.0, "speed": 100.0, "work": 100 * (70 / 27 - 1)})
 
 
 def test_verify_then_ship_an_optimum(tmp_path):
@@ -486,3 +511,29 @@ def test_a_verification_after_a_solver_change_compares_the_neighbours_with_the_c
     assert all(n["objective"] > before["search"]["objective"] for n in after["local"]["neighbours"])
     assert after["local"]["improving"] == local["improving"]
     assert after["local"]["local_optimum"] == local["local_optimum"]
+
+
+def test_the_stores_best_design_of_a_study_ignores_the_other_swimmers_in_the_workspace(tmp_path):
+    """One workspace holds the searches of every study: the best design of eq5 (five links) that the store holds
+    is among eq5's own evaluations, never read off a three-link record, and the other way round; reading a design
+    off another swimmer is a clear error."""
+    from swimopt.optim.store import Store
+    from swimopt.optim.verify import best_stored
+
+    specs = {}
+    for preset in ("ref3", "eq5"):
+        specs[preset] = JobSpec(study=load_preset(preset).with_objective("efficiency"), strategy="source", updates=2)
+        run_job(specs[preset], tmp_path / f"{preset}-efficiency")
+    store = Store(tmp_path, readonly=True)
+    try:
+        for preset, spec in specs.items():
+            own = [e for e in read_history(tmp_path / f"{preset}-efficiency") if e["type"] == "evaluation"]
+            best, seen = best_stored(store, spec, "surrogate")
+            assert seen == len({tuple(e["design"]) for e in own})
+            assert best["objective"] == max(e["objective"] for e in own)
+            assert len(best["design"]) == len(spec.study.names)
+    finally:
+        store.close()
+    ref3, eq5 = (specs[p].study for p in ("ref3", "eq5"))
+    with pytest.raises(ConfigError, match="body = '3 links': must have the 5 links of preset eq5's swimmer"):
+        eq5.design_of(ref3.body, ref3.gait)
