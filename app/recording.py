@@ -323,6 +323,20 @@ class EvaluationRecorder(FrameLogger):
         finish(self.rec, *self._where)
 
 
+def record_frames(frames_dir: str | Path, path: str | Path, recording_id: str,
+                  case: CaseConfig | None = None) -> Path:
+    """The recording at `path` of one evaluation's frame files (`optim.backends.FrameWriter`), as `swimopt evaluate
+    --record` makes it while the evaluation runs (`swimopt studies verify`: the optimum's last period at the
+    verification grid)."""
+    recorder = EvaluationRecorder(path, recording_id=recording_id, case=case)
+    try:
+        for frame in load_frames(frames_dir):
+            recorder(frame)
+    finally:
+        recorder.close()
+    return Path(path)
+
+
 def replay_recording(path: str | Path, recording_id: str, stream_url: str | None = None,
                      save_to: str | Path | None = None) -> int:
     """Send a stored evaluation recording (an .rrd file, e.g. a shipped optimum's) as the recording `recording_id`,

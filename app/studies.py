@@ -21,11 +21,13 @@ from swimopt.optim.jobs.spec import JobSpec, plan_changes
 from swimopt.optim.paper_studies import (STRATEGY_COMPARISONS, STUDIES, PaperStudy, comparisons, design_text,
                                          get_study, results_table, search_progress, ship, strategy_comparison,
                                          study_names, verification_status)
+from swimopt.optim.study import load_preset
 from swimopt.optim.verify import verify_job
 from swimopt.optim.store import DB_NAME, Store
 from swimopt.solver.errors import ConfigError, check_int
 
 DEFAULT_WORKSPACE = "studies"
+VERIFICATION_RECORDING = "verification.rrd"  # in the study's job directory, until it ships beside the gait file
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -58,8 +60,11 @@ def cmd_studies(args: argparse.Namespace) -> int:
     if args.action == "verify":
         return _verify(args)
     if args.action == "ship":
-        path = ship(_named(args), args.workspace, args.to)
-        print(f"shipped {path}")
+        study = _named(args)
+        path = ship(study, args.workspace, args.to)
+        recording = path.with_suffix(".rrd")
+        print(f"shipped {path}" + (f" and its recording {recording}" if recording.exists() else
+                                   f"; no recording of it yet: {study.recording_command(recording)}"))
         return 0
     if args.action == "results":
         return _results(args)
@@ -162,7 +167,9 @@ def _verify(args: argparse.Namespace) -> int:
     workers = None if args.workers is None else check_int("--workers", args.workers, lo=1, hi=4096)
     if not _has_job(Path(args.workspace), study.name):
         raise ConfigError("study", study.name, f"has no search in {args.workspace} (swimopt studies run {study.name})")
-    check = verify_job(Path(args.workspace) / study.name, study.verify_grid, args.step, workers=workers)
+    job_dir = Path(args.workspace) / study.name
+    check = verify_job(job_dir, study.verify_grid, args.step, workers=workers,
+                       record=lambda frames: _record_verification(frames, job_dir, study))
     source, own = check["found_by"], check["job_best"]
     where = "evaluated by no search: a verification's neighbour" if source is None else \
         f"evaluation {source['evaluation']} of {source['job']}"
@@ -177,6 +184,8 @@ def _verify(args: argparse.Namespace) -> int:
         change = "-" if part["last_change"] is None else f"{part['last_change']:.2%}"
         print(f"{part['grid']:9s} objective {part['objective']:.6g}, last-period change {change}, "
               f"periodic: {part['periodic']}")
+    if check["recording"] is not None:
+        print(f"recording of its last period on {study.verify_grid}: {job_dir / check['recording']} (ships with it)")
     local = check["local"]
     print(f"local optimum on {local['grid']} (steps of {local['step']:g} x range): {local['local_optimum']}"
           + (f"; improved by {', '.join(local['improving'])}" if local["improving"] else "")
@@ -184,6 +193,14 @@ def _verify(args: argparse.Namespace) -> int:
           + (f"; {sum(n['mirrored'] for n in local['neighbours'])} evaluated as their mirror"
              if any(n["mirrored"] for n in local["neighbours"]) else ""))
     return 0
+
+
+def _record_verification(frames: Path, job_dir: Path, study: PaperStudy) -> Path:
+    """The recording of the verification's run on the finer grid (its last period), from the frames it kept."""
+    from swimopt.app.recording import record_frames
+
+    return record_frames(frames, job_dir / VERIFICATION_RECORDING, f"{study.name}-{study.verify_grid}",
+                         load_preset(study.preset).case)
 
 
 def _run(args: argparse.Namespace) -> int:

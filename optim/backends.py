@@ -35,13 +35,18 @@ BACKENDS = ("local", "ray")
 MAX_ATTEMPTS = 2
 
 
+MAX_FRAME_PIXELS = 400     # frames keep the finest level's own resolution up to this many cells per side
+
+
 @dataclass(frozen=True)
 class EnvSpec:
     """Everything a worker needs to build its environment (plain data, sent to other processes).
 
     `frames_dir`: for fluid fidelities, save every evaluation's flow frames there as they come (`FrameWriter`, one
     directory per evaluation) and name that directory in the record's `frames_file` (the job keeps the best of each
-    update for its recording). `frames_per_cycle` also sets how finely the recording samples the joint powers."""
+    update for its recording). `frames_per_cycle` also sets how finely the recording samples the joint powers;
+    `frames_last` keeps only the frames of the evaluation's last K periods, `frames_max_pixels` the frames'
+    resolution (cells per side; None: the finest level's own)."""
 
     fidelity: str
     case: dict
@@ -49,6 +54,8 @@ class EnvSpec:
     options: dict = field(default_factory=dict)
     frames_dir: str | None = None
     frames_per_cycle: int = 20
+    frames_last: int | None = None
+    frames_max_pixels: int | None = MAX_FRAME_PIXELS
 
     def build(self):
         return make_environment(self.fidelity, CaseConfig.from_dict(self.case),
@@ -65,29 +72,30 @@ class EnvSpec:
 Task = tuple[Any, Any]  # (BodyConfig, GaitConfig)
 
 
-MAX_FRAME_PIXELS = 400     # frames keep the finest level's own resolution up to this many cells per side
-
-
 class FrameWriter:
     """Writes an evaluation's frames (`solver.fsi.SwimmerRun.frame`) as they come, one compressed .npz per frame in
     its own directory (plain arrays: read back without pickle), so a recorder can follow an evaluation while it runs.
 
     Every frame keeps the box of the finest level it was sampled from (the window moves with the swimmer), the gait
     period and the evaluation's length in periods; the fields are stored as float16 at the finest level's own
-    resolution, decimated by the smallest integer stride that keeps them within MAX_FRAME_PIXELS per side."""
+    resolution, decimated by the smallest integer stride that keeps them within `max_pixels` per side (None: not
+    decimated). Frames before `start_t` (simulation time) are not written."""
 
-    def __init__(self, directory: str | Path, period: float | None = None, cycles: int | None = None):
+    def __init__(self, directory: str | Path, period: float | None = None, cycles: int | None = None,
+                 start_t: float | None = None, max_pixels: int | None = MAX_FRAME_PIXELS):
         import uuid
 
         self.directory = Path(directory) / uuid.uuid4().hex
-        self.period, self.cycles = period, cycles
+        self.period, self.cycles, self.start_t, self.max_pixels = period, cycles, start_t, max_pixels
         self.frames = 0
 
     def __call__(self, frame: dict) -> None:
         import numpy as np
 
+        if self.start_t is not None and frame["t"] < self.start_t - 1e-9 * (self.period or 1.0):
+            return
         vorticity, pressure = np.asarray(frame["vorticity"]), np.asarray(frame["pressure"])
-        stride = max(1, -(-max(vorticity.shape) // MAX_FRAME_PIXELS))
+        stride = 1 if self.max_pixels is None else max(1, -(-max(vorticity.shape) // self.max_pixels))
         b = frame["box"]
         self.directory.mkdir(parents=True, exist_ok=True)
         tmp = self.directory / f".{self.frames:06d}.npz"
@@ -109,7 +117,10 @@ def evaluate_task(env, spec: EnvSpec, task: Task) -> dict:
     """One evaluation, saving its frames when the spec asks for them and the environment produces them."""
     if spec.frames_dir is None or not hasattr(env, "evaluate_one"):
         return env.evaluate([task])[0]
-    writer = FrameWriter(spec.frames_dir, period=task[1].period, cycles=getattr(env, "cycles", None))
+    cycles, period = getattr(env, "cycles", None), task[1].period
+    start = None if spec.frames_last is None or cycles is None else (cycles - min(spec.frames_last, cycles)) * period
+    writer = FrameWriter(spec.frames_dir, period=period, cycles=cycles, start_t=start,
+                         max_pixels=spec.frames_max_pixels)
     record = env.evaluate_one(*task, on_frame=writer, frames_per_cycle=spec.frames_per_cycle)
     record["frames_file"] = writer.save()
     return record

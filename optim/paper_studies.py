@@ -11,11 +11,13 @@ provenance); `swimopt studies` lists the six with what is shipped and what the w
 """
 from __future__ import annotations
 
+import shutil
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Sequence
 
 from swimopt.assets import ASSETS_DIR
+from swimopt.optim.gaitfile import GaitFile
 from swimopt.optim.jobs.directory import best_by, evaluation_counts, gait_file, read_history, read_job_spec
 from swimopt.optim.jobs.spec import JobSpec
 from swimopt.optim.store import Store
@@ -319,7 +321,9 @@ def ship(study: PaperStudy, workspace: str | Path, to_dir: str | Path | None = N
     the verification checked (the best the store holds on the search's target grid: `optim.verify`), with the
     search, where the design was found and the verification in its provenance. Refused (ConfigError naming what is
     missing) unless the search finished and its verification at `study.verify_grid` found the optimum periodic at
-    both grids and a local optimum, and the store has no better design on that grid since."""
+    both grids and a local optimum, and the store has no better design on that grid since. The verification's
+    recording of the optimum (one period at `verify_grid`), when it made one, ships beside it as `<name>.rrd`;
+    without one, the recording of another design shipped before is removed (`recording_command` makes one)."""
     if study in STRATEGY_COMPARISONS:
         raise ConfigError("study", study.name, "is a comparison of search strategies, not one of the six studies: "
                           "nothing of it ships")
@@ -378,4 +382,13 @@ def ship(study: PaperStudy, workspace: str | Path, to_dir: str | Path | None = N
                                                      "evaluations": check["store"]["evaluations"]}}}
     target = Path(to_dir) if to_dir is not None else STUDIES_DIR
     target.mkdir(parents=True, exist_ok=True)
-    return replace(gf, provenance=provenance).write(target / f"{study.name}.json")
+    path, recording = target / f"{study.name}.json", target / f"{study.name}.rrd"
+    before = GaitFile.read(path) if path.exists() else None
+    same = before is not None and spec.study.design_of(before.body, before.gait).tolist() == check["design"]
+    replace(gf, provenance=provenance).write(path)
+    made = check.get("recording") and job_dir / check["recording"]
+    if made and made.exists():
+        shutil.copyfile(made, recording)
+    elif recording.exists() and not same:
+        recording.unlink()  # the recording of the optimum shipped before, another design
+    return path

@@ -18,13 +18,16 @@ periodicity, and whether it is a local optimum of the grid it was found on.
   design is a local optimum when no step improves on it.
 
 Every evaluation goes through the job's workspace store, so an interrupted verification resumes where it stopped
-and a repeated one computes nothing.
+and a repeated one computes nothing. With `record`, the finer grid's evaluation also keeps the frames of its last
+period, from which `record` makes the optimum's recording (`recording`, in the job directory): the recording ships
+beside the gait file without a second run of the finest grid.
 """
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -39,6 +42,8 @@ from swimopt.solver.gait import GaitConfig
 from swimopt.solver.metrics import STATUS_OK, last_period_change
 
 VERIFICATION_FILE = "verification.json"
+FRAMES_DIR = "verification-frames"   # the finer grid's frames, until `record` has made the recording of them
+RECORDING_FRAMES_PER_CYCLE = 10
 
 
 def neighbours(spec: JobSpec, design: np.ndarray, step: float) -> tuple[list[dict], list[dict]]:
@@ -100,14 +105,19 @@ def found_by(store: Store, design: list[float], fidelity: str) -> dict | None:
 
 
 def verify_job(job_dir: str | Path, grid: str = "paper", step: float = 0.05, periodic_tol: float = 0.01,
-               workers: int | None = None) -> dict[str, Any]:
+               workers: int | None = None, record: Callable[[Path], Path] | None = None) -> dict[str, Any]:
     """Verify the optimum of the job in `job_dir`'s study: the best design of the study that the store holds on the
     grid of the job's target task (the job's own best, unless another search of the same preset, or an earlier
     verification's neighbour, found a better one there); the verification is also written to
-    `job_dir/verification.json`."""
+    `job_dir/verification.json`. `record(frames)`, when given, makes a recording in `job_dir` of the frames of the
+    finer grid's last period (a directory of `optim.backends.FrameWriter` files) and returns its path; it is called
+    when that evaluation runs (not when the store serves it: an earlier verification's recording of the same design
+    is kept)."""
     check_number("step", step, lo=0.0, hi=0.5, lo_open=True)
     check_number("periodic_tol", periodic_tol, lo=0.0, lo_open=True)
+    job_dir = Path(job_dir)
     spec = read_job_spec(job_dir)
+    previous = read_verification(job_dir)
     events = [e for e in read_history(job_dir) if e["type"] == "evaluation"]
     best = best_evaluation(events, job_dir)
     search_grid = best["fidelity"]
@@ -122,13 +132,14 @@ def verify_job(job_dir: str | Path, grid: str = "paper", step: float = 0.05, per
         chosen = known or {"design": best["design"], "params": best["params"], "record": own}
         kept, skipped = neighbours(spec, np.array(chosen["design"]), step)
         around = _evaluate(store, spec, search_grid, [n["design"] for n in kept], workers)
-        for entry, record in zip(kept, around):
-            entry.update(objective=objective.value(record), status=record["status"])
+        for entry, stepped in zip(kept, around):
+            entry.update(objective=objective.value(stepped), status=stepped["status"])
         reference = objective.value(chosen["record"])
         better = [n for n in kept if n["objective"] is not None and (reference is None or n["objective"] > reference)]
         local = reference is not None and not better and all(n["status"] == STATUS_OK for n in kept)
         # the finer grid only for a local optimum: otherwise verifying again checks the neighbour that improved
-        fine = _evaluate(store, spec, grid, [chosen["design"]], workers)[0] if local else None
+        frames = job_dir / FRAMES_DIR if record is not None else None
+        fine = _evaluate(store, spec, grid, [chosen["design"]], workers, frames)[0] if local else None
         source = found_by(store, chosen["design"], search_grid)
         _, looked_at = best_stored(store, spec, search_grid)  # the designs of the study stored there, neighbours too
     finally:
@@ -141,9 +152,26 @@ def verify_job(job_dir: str | Path, grid: str = "paper", step: float = 0.05, per
         "local": {"grid": search_grid, "step": step, "centre": reference, "neighbours": kept, "skipped": skipped,
                   "local_optimum": local, "improving": [n["parameter"] for n in better]},
         "store": {"grid": search_grid, "evaluations": looked_at},
+        "recording": _recording(job_dir, fine, record, previous, chosen["design"], grid),
     }
-    (Path(job_dir) / VERIFICATION_FILE).write_text(json.dumps(result, indent=2) + "\n")
+    (job_dir / VERIFICATION_FILE).write_text(json.dumps(result, indent=2) + "\n")
     return result
+
+
+def _recording(job_dir: Path, fine: dict | None, record: Callable[[Path], Path] | None, previous: dict | None,
+               design: list[float], grid: str) -> str | None:
+    """The name (in `job_dir`) of the recording of the verified design on `grid`: made now from the frames of the
+    finer grid's evaluation when it ran, else the earlier verification's of the same design, if any."""
+    try:
+        made = fine is not None and not fine.get("cached") and fine.get("frames_file")
+        if record is not None and made and Path(made).is_dir():
+            return Path(record(Path(made))).relative_to(job_dir).as_posix()
+    finally:
+        shutil.rmtree(job_dir / FRAMES_DIR, ignore_errors=True)
+    kept = None if previous is None else previous.get("recording")
+    if fine is None or kept is None or previous["design"] != design or (previous["verify"] or {}).get("grid") != grid:
+        return None
+    return kept if (job_dir / kept).exists() else None
 
 
 def read_verification(job_dir: str | Path) -> dict[str, Any] | None:
@@ -158,10 +186,15 @@ def _grid_summary(grid: str, record: dict, value: float | None, objective, perio
             "last_change": change, "periodic": None if change is None else change < periodic_tol}
 
 
-def _evaluate(store: Store, spec: JobSpec, fidelity: str, designs: list, workers: int | None) -> list[dict]:
+def _evaluate(store: Store, spec: JobSpec, fidelity: str, designs: list, workers: int | None,
+              frames: Path | None = None) -> list[dict]:
+    """The records of `designs` on `fidelity` through the store; with `frames`, the evaluations that run keep the
+    frames of their last period there, at full resolution (`frames_file` in their records)."""
     study = spec.study
     options = spec.evaluation_options(fidelity)
-    env = EnvSpec(fidelity, study.case.to_dict(), study.objective.to_dict(), options)
+    env = EnvSpec(fidelity, study.case.to_dict(), study.objective.to_dict(), options,
+                  frames_dir=None if frames is None else str(frames), frames_per_cycle=RECORDING_FRAMES_PER_CYCLE,
+                  frames_last=1, frames_max_pixels=None)
     backend = make_backend(spec.backend, env, workers or spec.workers, spec.eval_timeout_s, spec.address)
     aborted = True
     try:

@@ -3,6 +3,7 @@ workspace), `swimopt studies run`, and `swimopt evaluate --study` replaying a sh
 import json
 import os
 import shutil
+import sqlite3
 import subprocess
 import sys
 from dataclasses import replace
@@ -335,8 +336,10 @@ def test_verify_then_ship_an_optimum(tmp_path):
     """The verification end to end on a real fluid run: a surrogate search's best design, its neighbours on the
     search grid, all through the store; while a neighbour improves on it, verifying again checks that neighbour
     (climbing to a local optimum, nothing evaluated on the finer grid meanwhile); the local optimum is re-evaluated
-    on `coarse` (2 periods); shipping refuses an optimum that is not periodic and writes the gait file with the
-    verification in its provenance once it passes."""
+    on `coarse` (2 periods), its last period recorded from the frames that run kept (no second run); shipping
+    refuses an optimum that is not periodic and writes the gait file with the verification in its provenance, and
+    the recording beside it, once it passes."""
+    from swimopt.app.recording import entity_rows, recording_entities
 
     from swimopt.optim.environments import make_environment
     from swimopt.optim.paper_studies import results_table, ship
@@ -349,7 +352,10 @@ def test_verify_then_ship_an_optimum(tmp_path):
     job_dir = tmp_path / "ws" / plan.name
     run_job(JobSpec(study=study, strategy="target", target_grid="surrogate", target_updates=12, target_patience=30),
             job_dir)
-    check = verify_job(job_dir, grid="coarse", step=0.05, workers=1)
+    def record(frames):  # what `swimopt studies verify` does with the frames of the finer grid's run
+        return studies_cli._record_verification(frames, job_dir, plan)
+
+    check = verify_job(job_dir, grid="coarse", step=0.05, workers=1, record=record)
     best = max((e for e in read_history(job_dir) if e["type"] == "evaluation"), key=lambda e: e["objective"])
     assert check["design"] == best["design"] and check["search"]["objective"] == best["objective"]
     assert check["found_by"] == {"job": plan.name, "evaluation": best["id"], "objective": best["objective"]}
@@ -371,8 +377,8 @@ def test_verify_then_ship_an_optimum(tmp_path):
         assert check["local"]["improving"] == [n["parameter"] for n in improving]
         if check["local"]["local_optimum"]:
             break
-        assert check["verify"] is None  # no fluid run for a design that is not a local optimum
-        again = verify_job(job_dir, grid="coarse", step=0.05, workers=1)
+        assert check["verify"] is None and check["recording"] is None  # no fluid run: not a local optimum
+        again = verify_job(job_dir, grid="coarse", step=0.05, workers=1, record=record)
         assert again["design"] == max(improving, key=lambda n: n["objective"])["design"]
         assert again["found_by"] is None and again["local"]["centre"] > check["local"]["centre"]
         check, climbed = again, climbed + 1
@@ -380,6 +386,16 @@ def test_verify_then_ship_an_optimum(tmp_path):
     fine = check["verify"]
     assert fine["grid"] == "coarse" and fine["status"] == "ok" and fine["metrics"]["cycles"] == 2
     assert fine["objective"] == study.objective.value(fine["metrics"]) and fine["last_change"] is not None
+    # the recording: the last of the two periods, flow, body and joint powers, made from the run's frames
+    recording = job_dir / check["recording"]
+    assert check["recording"] == "verification.rrd" and not (job_dir / "verification-frames").exists()
+    assert {"/flow/world/vorticity", "/flow/world/pressure", "/flow/world/body/midline", "/power/total"} \
+        <= recording_entities(recording)
+    times = sorted(entity_rows(recording, "/power/total", index="t_over_T"))
+    assert len(times) == 10 and 1.0e9 - 1e3 <= times[0] and times[-1] <= 2.0e9  # t / T in the last period, ns
+    # the store keeps results, never the path of the frames
+    with sqlite3.connect(tmp_path / "ws" / "swimopt.db") as db:
+        assert db.execute("SELECT COUNT(*) FROM results WHERE metrics LIKE ?", (f"%{tmp_path}%",)).fetchone() == (0,)
     # the results table: the search's best on the surrogate, the design verified, re-evaluated in the fluid
     store = Store(tmp_path / "ws", readonly=True)
     rows = results_table(store, plan, tmp_path / "ws")
@@ -407,6 +423,18 @@ def test_verify_then_ship_an_optimum(tmp_path):
     assert study.design_of(gf.body, gf.gait).tolist() == check["design"]
     assert gf.provenance["search"]["updates"] == {"target": 12}  # the search's plan, from its job
     assert gf.provenance["search"]["target_patience"] == 30
+    shipped, made = tmp_path / "shipped" / f"{plan.name}.rrd", recording.read_bytes()
+    assert check["recording"] == "verification.rrd" and shipped.read_bytes() == made
+    # shipped again without the recording in the workspace (a clean checkout's): the one of this design stays ...
+    recording.unlink()
+    assert verify_job(job_dir, grid="coarse", periodic_tol=1e9, workers=1)["recording"] is None
+    gait_path = ship(plan, tmp_path / "ws", tmp_path / "shipped")
+    assert shipped.read_bytes() == made
+    # ... and a recording of another design shipped before is removed, not left beside this one
+    amplitudes = (gf.gait.amplitudes[0] * 0.5,) + tuple(gf.gait.amplitudes[1:])
+    replace(gf, gait=replace(gf.gait, amplitudes=amplitudes)).write(gait_path)
+    ship(plan, tmp_path / "ws", tmp_path / "shipped")
+    assert not shipped.exists() and GaitFile.read(gait_path).gait == gf.gait
 
 
 def test_a_step_across_ref3s_symmetry_bound_is_evaluated_as_its_mirror_and_the_stores_best_design_is_verified(

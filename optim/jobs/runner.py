@@ -335,7 +335,7 @@ def evaluate_designs(store: Store, backend, study: StudyConfig, fidelity: str, o
     batched, fresh = backend.name == "inline", []
     for j, record in backend.map([rows[i][-1] for i in misses]):
         i = misses[j]
-        fresh.append((*rows[i][:-1], record))
+        fresh.append((*rows[i][:-1], {k: v for k, v in record.items() if k != "frames_file"}))  # a temporary path
         if not batched:
             store.put_results(fresh[-1:])
         records[i] = {**record, "cached": False}
