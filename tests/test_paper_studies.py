@@ -322,7 +322,8 @@ def test_a_comparison_takes_each_studys_optimum_on_the_grid():
                                   row("search", "default", 0.016, 0.6, 22.0),
                                   row("best stored", "default", 0.020, 0.8, 32.0),
                                   row("verified", "paper", 0.018, 0.7, 27.0)],
-              "var3-efficiency": [row("search", "default", 0.024, 0.9, 30.0), row("verified", "paper", 0.027, 1.4, 70.0)],
+              "var3-efficiency": [row("search", "default", 0.024, 0.9, 30.0),
+                                  row("verified", "paper", 0.027, 1.4, 70.0)],
               "eq5-efficiency": [row("search", "surrogate", 0.5, 1.0, 2.0)]}
     found = {(c["study"], c["fidelity"]): c for c in comparisons(tables)}
     assert set(found) == {("var3-efficiency", "default"), ("var3-efficiency", "paper")}
