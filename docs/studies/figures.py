@@ -5,14 +5,15 @@
 For every study with a search in the workspace: `<name>-convergence.png`, one panel per fidelity of its search
 (surrogate, coarse, default): the objective of every evaluation against the fluid (or surrogate) evaluation count,
 each update's mean and the best so far; failed evaluations are marked apart at the bottom of the panel; and
-`<name>-joint-power.png`, the power of each hinge and P_tot over the last period of the best design on each fluid grid
-and of the optimum verified on `paper` (from the evaluation's record, in 1/2 rho U_ref^2 (2a)^2 per period T: the
-area under P_tot is W_tot). Prints the rows of the progress table (evaluations per fidelity, best so far on each).
+`<name>-joint-power.png`, the power of each hinge and P_tot over the last period of the best design on each fluid
+grid, of the design the verification took when it is not the search's own, and of the optimum verified on `paper`
+(from the evaluation's record, in 1/2 rho U_ref^2 (2a)^2 per period T: the area under P_tot is W_tot). Prints the rows of the progress table (evaluations per fidelity, best so far on each).
 
     python docs/studies/figures.py --snapshots default [--cycles 30] [--threads 1] [--study ref3-efficiency]
 
-also draws `<name>-vorticity-<grid>.png`: the vorticity around the best design of the search on that grid and around
-the surrogate's best design, each swimming `--cycles` periods from rest in the fluid on that grid, at the middle and
+also draws `<name>-vorticity-<grid>.png`: the vorticity around the best design of the search on that grid (or the
+design its verification took, when another job or a verification's neighbour found a better one) and around the
+surrogate's best design, each swimming `--cycles` periods from rest in the fluid on that grid, at the middle and
 the end of the last period. Each run is made once and its two frames kept in the study's job directory
 (`snapshots/`, the evaluation's frame files); a later call draws from them.
 """
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import hashlib
 import json
 from pathlib import Path
 
@@ -93,11 +95,40 @@ def convergence_figure(name: str, objective: str, events: list[dict], path: Path
     return path
 
 
+def params_text(params: dict[str, float], per_line: int = 3) -> str:
+    """The free parameters, `per_line` to a line (eq5 has 7, var3 6 with L2)."""
+    items = [f"{k} = {v:.3f}" for k, v in params.items()]
+    return "\n".join(", ".join(items[i:i + per_line]) for i in range(0, len(items), per_line))
+
+
+def verified_elsewhere(events: list[dict], verification: dict | None) -> dict | None:
+    """The design the verification took on the search's grid, as an evaluation of the study (`id`, `design`,
+    `params`, `metrics`, `fidelity`, and `source`: where it came from), when it is not the search's own best there
+    (another job's evaluation, or an earlier verification's neighbour); else None."""
+    if verification is None or verification["search"]["status"] != "ok":
+        return None
+    grid = verification["search"]["grid"]
+    own = best_by(events, "fidelity").get(grid)
+    if own is not None and [float(v) for v in own["design"]] == verification["design"]:
+        return None
+    found = verification.get("found_by")
+    key = hashlib.sha1(json.dumps(verification["design"]).encode()).hexdigest()[:10]
+    return {"id": f"design-{key}", "design": verification["design"], "params": verification["params"],
+            "metrics": verification["search"]["metrics"], "fidelity": grid,
+            "source": "a verification's neighbour" if found is None else
+            f"evaluation {found['evaluation']} of {found['job']}"}
+
+
 def joint_power_figure(study, events: list[dict], path: Path, verification: dict | None = None) -> Path | None:
-    """Hinge powers tau_i dq_i/dt and P_tot over the last period of the best design on each fluid grid, and of the
-    optimum re-evaluated on the verification's grid (`verification`: the study's verification.json)."""
+    """Hinge powers tau_i dq_i/dt and P_tot over the last period of the best design on each fluid grid, of the
+    design the verification took when it is another (`verified_elsewhere`), and of the optimum re-evaluated on the
+    verification's grid (`verification`: the study's verification.json)."""
     panels = [(f"{f}: evaluation {e['id']}", e["design"], e["params"], e["metrics"])
               for f, e in best_by(events, "fidelity").items() if f != "surrogate" and e["metrics"].get("joint_power")]
+    other = verified_elsewhere(events, verification)
+    if other is not None and other["metrics"].get("joint_power"):
+        panels.append((f"{other['fidelity']}: the store's best, {other['source']}", other["design"],
+                       other["params"], other["metrics"]))
     if verification and verification["verify"] and verification["verify"]["metrics"].get("joint_power"):
         panels.append((f"{verification['verify']['grid']}: the {verification['search']['grid']} optimum verified",
                        verification["design"], verification["params"], verification["verify"]["metrics"]))
@@ -116,7 +147,7 @@ def joint_power_figure(study, events: list[dict], path: Path, verification: dict
             ax.plot(phase, power[:, i], linewidth=1.2, label=f"hinge {i + 1}")
         ax.plot(phase, power.sum(1), color="k", linewidth=1.8, label="P_tot")
         ax.axhline(0.0, color="0.6", linewidth=0.8)
-        params = ", ".join(f"{k} = {v:.3f}" for k, v in params.items())
+        params = params_text(params)
         ax.set(title=f"{title}\n{params}", xlabel="t / T over the last period",
                ylabel="power (1/2 rho U_ref^2 (2a)^2 per T)")
         ax.text(0.02, 0.03, f"W_tot = {m['work']:.3g}, W+ = {m['positive_work']:.3g}, W- = {m['negative_work']:.3g}",
@@ -157,10 +188,15 @@ def snapshot_frames(study, event: dict, grid: str, cache: Path, cycles: int,
 
 
 def vorticity_figure(study, events: list[dict], grid: str, cache: Path, path: Path, cycles: int = 30,
-                     threads: int | None = None) -> Path | None:
-    """Vorticity around the best design on `grid` and the surrogate's best, both swimming in the fluid on `grid`."""
+                     threads: int | None = None, verification: dict | None = None) -> Path | None:
+    """Vorticity around the study's optimum on `grid` (the best design of the search there, or the design the
+    verification took, `verified_elsewhere`) and the surrogate's best, both swimming in the fluid on `grid`."""
     best = best_by(events, "fidelity")
-    rows = [(f"best on {f} (evaluation {best[f]['id']})", best[f]) for f in (grid, "surrogate") if f in best]
+    other = verified_elsewhere(events, verification)
+    if other is not None and other["fidelity"] == grid:
+        best[grid] = other
+    rows = [(f"best on {f} ({best[f].get('source') or 'evaluation ' + str(best[f]['id'])})", best[f])
+            for f in (grid, "surrogate") if f in best]
     if not rows:
         return None
     u_ref = load_preset(study.preset).case.u_ref
@@ -179,7 +215,7 @@ def vorticity_figure(study, events: list[dict], grid: str, cache: Path, path: Pa
             ax.plot(mid[:, 0], mid[:, 1], color="w", linewidth=0.8, marker="o", markersize=2)
             ax.set(xlim=(x0, x1), ylim=(y0, y1), aspect="equal", xlabel="x (2a)", ylabel="y (2a)",
                    title=f"t / T = {frame['t'] / frame['period']:.2f}")
-            ax.text(0.02, 0.98, ", ".join(f"{k} = {v:.3f}" for k, v in event["params"].items()),
+            ax.text(0.02, 0.98, params_text(event["params"]),
                     transform=ax.transAxes, fontsize=7, color="k", va="top")
         value = "failed" if run["objective"] is None else f"{run['objective']:.4g}"
         ax_row[0].set_ylabel(f"{label}\n{study.objective} here: {value}\ny (2a)")
@@ -215,10 +251,9 @@ def main() -> None:
             events = store.events(study.name)
             figure = convergence_figure(study.name, study.objective, events,
                                         Path(args.out) / f"{study.name}-convergence.png")
-            verification = read_verification(workspace / study.name)
-            if verification is not None and verification["verify"] is None:
-                verification = None  # not a local optimum yet: nothing evaluated on the verification's grid
-            power = joint_power_figure(study, events, Path(args.out) / f"{study.name}-joint-power.png", verification)
+            checked = read_verification(workspace / study.name)
+            verification = None if checked is None or checked["verify"] is None else checked  # not verified yet
+            power = joint_power_figure(study, events, Path(args.out) / f"{study.name}-joint-power.png", checked)
             done = dict(progress["evaluations"])
             if verification:  # the optimum once on the verification's grid, outside the search's own evaluations
                 grid = verification["verify"]["grid"]
@@ -235,7 +270,7 @@ def main() -> None:
             if args.snapshots:
                 snapshots = vorticity_figure(study, events, args.snapshots, workspace / study.name / "snapshots",
                                              Path(args.out) / f"{study.name}-vorticity-{args.snapshots}.png",
-                                             args.cycles, args.threads)
+                                             args.cycles, args.threads, checked)
             for path in (figure, power, snapshots):
                 if path:
                     print(f"  figure: {path}")
