@@ -17,11 +17,11 @@ from typing import Any
 from swimopt.app.progress import ProgressReporter, duration
 from swimopt.optim.gaitfile import GaitFile
 from swimopt.optim.jobs import JobManager, run_job
+from swimopt.optim.jobs.directory import read_job_spec
 from swimopt.optim.jobs.spec import JobSpec, plan_changes
 from swimopt.optim.paper_studies import (STRATEGY_COMPARISONS, STUDIES, PaperStudy, comparisons, design_text,
                                          get_study, results_table, search_progress, ship, strategy_comparison,
                                          study_names, verification_status)
-from swimopt.optim.study import load_preset
 from swimopt.optim.verify import verify_job
 from swimopt.optim.store import DB_NAME, Store
 from swimopt.solver.errors import ConfigError, check_int
@@ -200,7 +200,7 @@ def _record_verification(frames: Path, job_dir: Path, study: PaperStudy) -> Path
     from swimopt.app.recording import record_frames
 
     return record_frames(frames, job_dir / VERIFICATION_RECORDING, f"{study.name}-{study.verify_grid}",
-                         load_preset(study.preset).case)
+                         read_job_spec(job_dir).study.case)
 
 
 def _run(args: argparse.Namespace) -> int:

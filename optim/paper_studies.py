@@ -329,11 +329,12 @@ def ship(study: PaperStudy, workspace: str | Path, to_dir: str | Path | None = N
                           "nothing of it ships")
     job_dir = Path(workspace) / study.name
     store_path = Path(workspace) / "swimopt.db"
-    row = None
+    row = status = None
     if store_path.exists():
         store = Store(workspace, readonly=True)
         try:
             row = store.job(study.name)
+            status = None if row is None else verification_status(store, study, workspace)
         finally:
             store.close()
     if row is None:
@@ -353,12 +354,7 @@ def ship(study: PaperStudy, workspace: str | Path, to_dir: str | Path | None = N
     if not check["local"]["local_optimum"]:
         problems.append("not a local optimum (a step of " + ", ".join(check["local"]["improving"] or ["a parameter"])
                         + " improves it or failed: verify it again, which checks that neighbour)")
-    store = Store(workspace, readonly=True)
-    try:
-        status = verification_status(store, study, workspace)
-    finally:
-        store.close()
-    if status["stale"]:
+    if status["stale"]:  # a verification exists here (`check`), so it has a status
         problems.append(status["stale"])
     if problems:
         raise ConfigError("study", study.name, "verification failed: " + "; ".join(problems))
