@@ -25,8 +25,11 @@ import json
 import math
 import os
 import re
+import signal
 import sqlite3
 import sys
+import threading
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -46,6 +49,31 @@ from swimopt.solver.metrics import OBJECTIVES, ObjectiveConfig, last_period_chan
 from swimopt.solver.periodic import DEFAULT_MIN_CYCLES, DEFAULT_PERIODS, PeriodicStop
 
 EXIT_USAGE = 2
+EXIT_TERMINATED = 128 + signal.SIGTERM
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (`kill`, `timeout`, a service manager), taken like Ctrl-C: every `finally` on the way out runs, so a
+    verification's evaluation workers are killed with the command instead of computing on for nobody."""
+
+
+@contextmanager
+def sigterm_interrupts():
+    """Within the block, SIGTERM raises `Terminated` in the main thread (elsewhere the block changes nothing: only
+    the main thread may set a signal handler). A job's runner sets its own handler while it runs (the job ends
+    `cancelled`) and restores this one."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def _terminate(signum, frame):
+        raise Terminated()
+
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -55,7 +83,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return EXIT_USAGE
     try:
-        return args.handler(args)
+        with sigterm_interrupts():
+            return args.handler(args)
     except ConfigError as err:
         print(f"swimopt: error: {err}", file=sys.stderr)
         return EXIT_USAGE
@@ -67,6 +96,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         where = ConfigError("path", err.filename, err.strerror or str(err)) if err.filename else err
         print(f"swimopt: error: {where}", file=sys.stderr)
         return EXIT_USAGE
+    except Terminated:
+        print("swimopt: terminated", file=sys.stderr)
+        return EXIT_TERMINATED
     except KeyboardInterrupt:
         print("swimopt: interrupted", file=sys.stderr)
         return 130

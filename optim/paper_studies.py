@@ -20,6 +20,7 @@ from swimopt.assets import ASSETS_DIR
 from swimopt.optim.gaitfile import GaitFile
 from swimopt.optim.jobs.directory import best_by, evaluation_counts, gait_file, read_history, read_job_spec
 from swimopt.optim.jobs.spec import JobSpec
+from swimopt.optim import store as store_module
 from swimopt.optim.store import Store
 from swimopt.optim.study import load_preset
 from swimopt.optim.verify import best_stored, read_verification
@@ -297,14 +298,17 @@ def design_text(best: dict) -> str:
 def verification_status(store: Store, study: PaperStudy, workspace: str | Path) -> dict[str, Any] | None:
     """The study's verification in the workspace as it stands (None: not verified): the design, where it was found,
     whether it is a local optimum, its objective on the verification grid (None until it is one), and `stale`: why
-    the verification no longer holds (None while it does): made by an older swimopt, or the store holds a better
-    design on the search grid since."""
+    the verification no longer holds (None while it does): made by an older swimopt or by another version of the
+    solver, or the store holds a better design on the search grid since."""
     check = read_verification(Path(workspace) / study.name)
     if check is None:
         return None
     stale = None
     if "found_by" not in check:
         stale = "verified before the verification took the best design the store holds: verify it again"
+    elif check.get("solver") != store_module.solver_fingerprint():
+        stale = ("verified by another version of the solver than this one (the store serves its results to that "
+                 "version only): verify it again")
     else:
         now, _ = best_stored(store, read_job_spec(Path(workspace) / study.name), check["search"]["grid"])
         if now is not None and now["objective"] > check["local"]["centre"]:
@@ -375,7 +379,8 @@ def ship(study: PaperStudy, workspace: str | Path, to_dir: str | Path | None = N
                                    "local_optimum": {"grid": check["local"]["grid"], "step": check["local"]["step"],
                                                      "neighbours": len(check["local"]["neighbours"])},
                                    "best_of_store": {"grid": check["store"]["grid"],
-                                                     "evaluations": check["store"]["evaluations"]}}}
+                                                     "evaluations": check["store"]["evaluations"]},
+                                   "solver": check["solver"]}}
     target = Path(to_dir) if to_dir is not None else STUDIES_DIR
     target.mkdir(parents=True, exist_ok=True)
     path, recording = target / f"{study.name}.json", target / f"{study.name}.rrd"

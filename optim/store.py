@@ -311,14 +311,22 @@ class Store:
                                     "gait, metrics, status, wall_s, worker, created, solver) VALUES "
                                     "(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", values)
 
-    def results_on(self, fidelity: str, fidelity_options: str | None,
-                   cycles: int | None) -> list[tuple[dict, dict, dict]]:
-        """(body, gait, record) of every evaluation stored on `fidelity` with these options and cycles by the current
-        solver, whatever swimmer and whichever job."""
+    def results_on(self, fidelity: str, fidelity_options: str | None, cycles: int | None,
+                   solver: str | None = None) -> list[tuple[dict, dict, dict]]:
+        """(body, gait, record) of every evaluation stored on `fidelity` with these options and cycles by `solver`
+        (default the current one), whatever swimmer and whichever job."""
         rows = self.db.execute("SELECT body, gait, metrics FROM results WHERE fidelity = ? AND fidelity_options IS ? "
                                "AND cycles IS ? AND solver = ?",
-                               (fidelity, fidelity_options, cycles, solver_fingerprint()))
+                               (fidelity, fidelity_options, cycles, solver or solver_fingerprint()))
         return [(json.loads(b), json.loads(g), json.loads(m)) for b, g, m in rows]
+
+    def earlier_solvers(self, fidelity: str, fidelity_options: str | None, cycles: int | None) -> list[str]:
+        """The fingerprints of the other solvers that stored evaluations on `fidelity` with these options and
+        cycles, oldest first."""
+        rows = self.db.execute("SELECT solver FROM results WHERE fidelity = ? AND fidelity_options IS ? AND "
+                               "cycles IS ? AND solver != ? GROUP BY solver ORDER BY MIN(created)",
+                               (fidelity, fidelity_options, cycles, solver_fingerprint()))
+        return [r[0] for r in rows]
 
     def count_results(self) -> int:
         return self.db.execute("SELECT COUNT(*) FROM results").fetchone()[0]

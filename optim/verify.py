@@ -5,8 +5,9 @@ periodicity, and whether it is a local optimum of the grid it was found on.
   the study's objective (`best_stored`): the job's own best (evaluated by the current solver: served by the store,
   or evaluated again after a solver change) unless another job sampled a better one there (the same preset
   searched for the other objective samples the same designs) or an earlier verification's neighbour improved on
-  it (verifying again then checks that neighbour's neighbours); `found_by` names the job and evaluation it came
-  from;
+  it (verifying again then checks that neighbour's neighbours); after a solver change the best design of each
+  earlier solver is evaluated again and competes too (`earlier_bests`); `found_by` names the job and evaluation
+  it came from;
 - **finer grid**: that design re-evaluated on `grid` (the studies: `paper`) with the job's case (30 periods from
   rest), once it is a local optimum (`verify` is None otherwise: verifying again checks the neighbour that
   improved, so repeated verifications climb to a local optimum before the finer grid is paid for);
@@ -35,6 +36,7 @@ from swimopt.optim.backends import EnvSpec, make_backend
 from swimopt.optim.jobs.directory import best_evaluation, read_history, read_job_spec, workspace_of
 from swimopt.optim.jobs.runner import evaluate_designs, rescored
 from swimopt.optim.jobs.spec import JobSpec
+from swimopt.optim import store as store_module
 from swimopt.optim.store import Store
 from swimopt.solver.body import BodyConfig
 from swimopt.solver.errors import ConfigError, check_number
@@ -70,15 +72,15 @@ def neighbours(spec: JobSpec, design: np.ndarray, step: float) -> tuple[list[dic
     return kept, skipped
 
 
-def best_stored(store: Store, spec: JobSpec, fidelity: str) -> tuple[dict | None, int]:
+def best_stored(store: Store, spec: JobSpec, fidelity: str, solver: str | None = None) -> tuple[dict | None, int]:
     """(the best evaluation, how many were looked at) of every design of the job's study that the store holds on
-    `fidelity` with the job's options and case, whichever job computed it, by the current solver, scored by the
-    study's own objective; the best as {design, params, objective, record}."""
+    `fidelity` with the job's options and case, whichever job computed it, by `solver` (default the current one),
+    scored by the study's own objective; the best as {design, params, objective, record}."""
     study = spec.study
     options = json.dumps(spec.evaluation_options(fidelity), sort_keys=True)
     feasible = study.feasible_set()
     best, seen = None, 0
-    for body, gait, record in store.results_on(fidelity, options, study.case.cycles):
+    for body, gait, record in store.results_on(fidelity, options, study.case.cycles, solver):
         try:
             pair = BodyConfig.from_dict(body), GaitConfig.from_dict(gait)
             x = study.design_of(*pair)
@@ -92,6 +94,20 @@ def best_stored(store: Store, spec: JobSpec, fidelity: str) -> tuple[dict | None
         if value is not None and (best is None or value > best["objective"]):
             best = {"design": [float(v) for v in x], "params": study.values(x), "objective": value, "record": record}
     return best, seen
+
+
+def earlier_bests(store: Store, spec: JobSpec, fidelity: str) -> list[list[float]]:
+    """The best design of the study on `fidelity` by each earlier solver the store holds results of (once each): a
+    solver change can move designs in the ranking (such as the start's heading, `solver.fsi.wake_heading`), so the
+    verification evaluates these again with the current solver before it takes the best one (served by the store
+    once done)."""
+    options = json.dumps(spec.evaluation_options(fidelity), sort_keys=True)
+    designs: list[list[float]] = []
+    for solver in store.earlier_solvers(fidelity, options, spec.study.case.cycles):
+        best, _ = best_stored(store, spec, fidelity, solver)
+        if best is not None and best["design"] not in designs:
+            designs.append(best["design"])
+    return designs
 
 
 def found_by(store: Store, design: list[float], fidelity: str) -> dict | None:
@@ -128,6 +144,7 @@ def verify_job(job_dir: str | Path, grid: str = "paper", step: float = 0.05, per
     store = Store(workspace)
     try:
         own = _evaluate(store, spec, search_grid, [best["design"]], workers)[0]  # by this solver (served, usually)
+        _evaluate(store, spec, search_grid, earlier_bests(store, spec, search_grid), workers)
         known, _ = best_stored(store, spec, search_grid)
         chosen = known or {"design": best["design"], "params": best["params"], "record": own}
         kept, skipped = neighbours(spec, np.array(chosen["design"]), step)
@@ -152,6 +169,7 @@ def verify_job(job_dir: str | Path, grid: str = "paper", step: float = 0.05, per
         "local": {"grid": search_grid, "step": step, "centre": reference, "neighbours": kept, "skipped": skipped,
                   "local_optimum": local, "improving": [n["parameter"] for n in better]},
         "store": {"grid": search_grid, "evaluations": looked_at},
+        "solver": store_module.solver_fingerprint(),  # what computed it: another solver's verification is stale
         "recording": _recording(job_dir, fine, record, previous, chosen["design"], grid),
     }
     (job_dir / VERIFICATION_FILE).write_text(json.dumps(result, indent=2) + "\n")

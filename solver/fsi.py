@@ -41,7 +41,7 @@ from swimopt.solver.body import BodyConfig
 from swimopt.solver.case import CaseConfig
 from swimopt.solver.coupling import enclosed_about_origin, hydrodynamic_wrench, stabilising_inertia
 from swimopt.solver.dynamics import N_BASE, Multibody, rk4_base_step
-from swimopt.solver.errors import ConfigError
+from swimopt.solver.errors import ConfigError, check_number
 from swimopt.solver.gait import GaitConfig
 from swimopt.solver.metrics import (ObjectiveConfig, efficiency, failed_record, last_period_change, ok_record,
                                     speed_score)
@@ -62,6 +62,31 @@ def initial_pose(body: BodyConfig, gait: GaitConfig, anchor: Sequence[float] = (
     centroid = (body.masses[:, None] * poses[:, :2]).sum(0) / body.mass
     head = np.asarray(anchor, dtype=float) - rot @ centroid
     return np.array([head[0], head[1], theta0])
+
+
+def wake_heading(body: BodyConfig, gait: GaitConfig, grid_config) -> float:
+    """The heading for `initial_pose` (+y or -y) that sends the swimmer towards the short side of the finest level
+    in y (from the window's anchor), so that its wake trails into the long side.
+
+    The paper's boxes are not symmetric about the swimmer's start (finest [-2, 6] in y around 0, then [-4, 12] and
+    [-12, 36]): a swimmer heading into -y keeps 6 chords of its wake on the finest level, one heading into +y only
+    the 2 chords below the anchor, about a chord behind its tail. The metrics of a swimmer in a fluid at rest do
+    not depend on which way it swims, but the solver's did: on `coarse`, ref3's fastest design swims 4 % faster
+    turned round (docs/validation.md, "Swimming direction"). Which way a gait swims is the potential-flow
+    surrogate's answer (`solver.surrogate`: its centroid displacement over a period, in the head link's axes at
+    t = 0; milliseconds); a gait it sees barely move, or a grid symmetric in y, keeps +y."""
+    from swimopt.solver.surrogate import SurrogateEnvironment
+
+    box = grid_config.levels[-1]
+    anchor = grid_config.window_anchor or box.centre
+    below, above = anchor[1] - box.y0, box.y1 - anchor[1]
+    if math.isclose(below, above, rel_tol=1e-9):
+        return math.pi / 2
+    along = SurrogateEnvironment().evaluate_arrays([body], [gait])["displacement"][0]  # head axes at t = 0
+    theta0 = initial_pose(body, gait, anchor)[2]  # the head link's angle when heading +y
+    up = math.sin(theta0) * along[0] + math.cos(theta0) * along[1]  # y of that displacement, heading +y
+    towards_short = up < 0 if below < above else up > 0
+    return math.pi / 2 if towards_short or abs(up) < 1e-9 * body.length else -math.pi / 2
 
 
 def stabilising_mass(body: BodyConfig, dx: float) -> np.ndarray:
@@ -325,7 +350,9 @@ class LBMEnvironment:
 
     def __init__(self, case: CaseConfig, objective: ObjectiveConfig, grid: str | dict = "coarse",
                  cycles: int | None = None, threads: int | None = None, ibm_iterations: int | None = None,
-                 until_periodic: PeriodicStop | float | dict | None = None):
+                 until_periodic: PeriodicStop | float | dict | None = None, heading: float | None = None):
+        """`heading`: the direction (rad) of the swimmer's tail-to-head axis at the start; default `wake_heading`,
+        towards the short side of the grid's finest level."""
         from swimopt.solver.lbm.gridconfig import GridConfig, load_grid_config
         from swimopt.solver.lbm.runtime import init_taichi
 
@@ -338,6 +365,7 @@ class LBMEnvironment:
         self.cycles = cycles or case.cycles
         self.until_periodic = PeriodicStop.parse(until_periodic)  # None: always `cycles` periods
         self.ibm_iterations = ibm_iterations
+        self.heading = None if heading is None else check_number("heading", heading, lo=-math.pi, hi=math.pi)
         init_taichi(threads)
         self._grid = None  # built by the first evaluation, `reset` for every next one
 
@@ -359,8 +387,12 @@ class LBMEnvironment:
         extra = {"cycles": self.cycles, "grid": self.fidelity, "max_cycles": self.cycles,
                  "until_periodic": None if stop is None else stop.to_dict()}
         try:
-            run = SwimmerRun(body, gait, self._fresh_grid(), ibm_iterations=self.ibm_iterations, on_frame=on_frame,
-                             frames_per_cycle=frames_per_cycle)
+            heading = wake_heading(body, gait, self.grid_config) if self.heading is None else self.heading
+            extra["heading"] = heading
+            grid = self._fresh_grid()
+            run = SwimmerRun(body, gait, grid, ibm_iterations=self.ibm_iterations, on_frame=on_frame,
+                             frames_per_cycle=frames_per_cycle,
+                             initial_base=initial_pose(body, gait, grid.window_anchor, heading))
             result = run.run(self.cycles, None if stop is None else self._periodic(body, gait, stop))
         except ConfigError as err:
             return failed_record(self.fidelity, "invalid", str(err), wall_s=time.perf_counter() - start, **extra)

@@ -1,11 +1,12 @@
-"""Helpers shared by the UI and job tests and by docs/screenshots/take.py: a free loopback port, polling, and
-Debian's headless Chromium (`swimopt.app.browser`)."""
+"""Helpers shared by the UI, job and study tests and by docs/screenshots/take.py: a free loopback port, polling, a
+process's evaluation workers, a searched testA job, and Debian's headless Chromium (`swimopt.app.browser`)."""
 from __future__ import annotations
 
 import io
 import json
 import socket
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +18,35 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def searched_testA(job_dir: Path, updates: int = 12):
+    """testA's efficiency study searched on the surrogate for `updates` updates in `job_dir` (its case shortened to 2
+    periods, so that a verification's fluid runs take seconds); the study."""
+    from dataclasses import replace
+
+    from swimopt.optim.jobs import JobSpec, run_job
+    from swimopt.optim.study import load_preset
+
+    study = load_preset("testA").with_objective("efficiency")
+    study = replace(study, case=replace(study.case, cycles=2))
+    run_job(JobSpec(study=study, strategy="target", target_grid="surrogate", target_updates=updates,
+                    target_patience=30), job_dir)
+    return study
+
+
+def pool_workers(pid: int) -> list[int]:
+    """The evaluation workers (spawned multiprocessing children) of process `pid` (Linux /proc)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmdline = (stat.parent / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z" and b"spawn_main" in cmdline:
+            out.append(int(stat.parent.name))
+    return out
 
 
 def wait_until(predicate, timeout: float = 10.0, step: float = 0.05) -> bool:

@@ -128,8 +128,9 @@ def test_swimming_start_is_stable_and_keeps_the_total_momentum_zero(density):
 
 
 def test_rearward_travelling_wave_swims_head_first_on_the_coarse_grid():
-    """One gait period from rest on the `coarse` preset (the swimmer starts heading +y): a wave running from head to
-    tail (phi2 = -pi/2) drives it forward, head first; the metric record is complete and in the case's units."""
+    """One gait period from rest on the `coarse` preset: a wave running from head to tail (phi2 = -pi/2) drives the
+    swimmer forward, head first, and so it starts heading -y (`wake_heading`: towards the short side of the paper's
+    boxes); the metric record is complete and in the case's units."""
     from swimopt.solver.case import CaseConfig
     from swimopt.solver.fsi import LBMEnvironment
     from swimopt.solver.metrics import ObjectiveConfig
@@ -138,7 +139,7 @@ def test_rearward_travelling_wave_swims_head_first_on_the_coarse_grid():
     record = env.evaluate([(BodyConfig(), GaitConfig((0.8, 0.6), (0.0, -math.pi / 2)))])[0]
     assert record["status"] == "ok", record["reason"]
     dx, dy = record["displacement"]
-    assert dy > 0.02 and abs(dx) < dy  # forward along the initial heading
+    assert record["heading"] == -math.pi / 2 and -dy > 0.02 and abs(dx) < -dy  # forward along the initial heading
     assert record["speed"] > 0.05 and record["work"] > 0 and record["positive_work"] >= record["work"]
     e_k = 0.5 * BodyConfig().mass * record["speed"] ** 2 / 0.5  # in the reported unit 1/2 rho U_ref^2 (2a)^2
     assert record["efficiency"] == pytest.approx(e_k / record["work"])
@@ -146,6 +147,33 @@ def test_rearward_travelling_wave_swims_head_first_on_the_coarse_grid():
     # the fluid beside the body moves with its surface, faster than the centroid: U_t in lattice units (U_ref is
     # Ma c_s) bounds the highest lattice Mach number from below
     assert record["speed"] * 0.04 < record["mach_max"] <= 0.3
+
+
+def test_a_swimmer_swims_as_fast_whichever_side_of_its_start_the_grid_leaves_room_for_its_wake():
+    """A swimmer in a fluid at rest swims the same whichever way it heads. The paper's boxes leave more room on one
+    side of the start (`coarse`: the finest level spans [-2, 6] in y around it); mirrored in y they leave it on the
+    other. The environment starts the swimmer heading for the short side either way (`wake_heading`), so the two
+    runs are one run turned by pi: the same metrics to rounding, the displacement reversed. Started heading +y on
+    both (as before `wake_heading`), ref3's fastest design differs by 0.3 % after these two periods, and swims 4 %
+    slower after thirty when its wake trails into the short side (docs/validation.md, "Swimming direction")."""
+    from swimopt.optim.study import load_preset
+    from swimopt.solver.fsi import LBMEnvironment
+    from swimopt.solver.lbm.gridconfig import load_grid_config
+
+    study = load_preset("ref3").with_objective("speed")
+    body, gait = study.configs([0.953, 0.891, -0.996])  # head first, towards +y when started heading +y
+    grid = load_grid_config("coarse").to_dict()
+    mirrored = {**grid, "name": "coarse-mirrored", "window_anchor": [grid["window_anchor"][0], -grid["window_anchor"][1]],
+                "levels": [{"x": b["x"], "y": [-b["y"][1], -b["y"][0]]} for b in grid["levels"]]}
+    runs = [LBMEnvironment(study.case, study.objective, grid=g, cycles=2).evaluate_one(body, gait)
+            for g in (grid, mirrored)]
+    assert [r["status"] for r in runs] == ["ok", "ok"]
+    assert [r["heading"] for r in runs] == [-math.pi / 2, math.pi / 2]  # towards each grid's short side
+    here, there = runs
+    assert here["displacement"][1] < -0.5 and there["displacement"][1] > 0.5
+    assert np.allclose(here["displacement"], -np.asarray(there["displacement"]), rtol=1e-4, atol=1e-5)
+    for key in ("speed", "work", "positive_work", "efficiency"):
+        assert here[key] == pytest.approx(there[key], rel=1e-4), key
 
 
 def test_an_evaluation_gives_the_same_record_whatever_its_environment_evaluated_before():

@@ -23,7 +23,7 @@ from swimopt.optim.study import load_preset
 from swimopt.solver.body import BodyConfig
 from swimopt.solver.errors import ConfigError
 from swimopt.solver.gait import GaitConfig
-from support import wait_until
+from support import pool_workers, wait_until
 
 
 def spec(strategy="ctl", preset="ref3", **kw):
@@ -304,20 +304,6 @@ def test_a_cancel_that_lands_inside_a_store_transaction_still_ends_the_job_cance
     assert comparable(Store(tmp_path / "b").events("job")) == comparable(read_history(tmp_path / "a" / "whole"))
 
 
-def _pool_workers(pid):
-    """The evaluation workers (spawned multiprocessing children) of process `pid` (Linux /proc)."""
-    out = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-            cmdline = (stat.parent / "cmdline").read_bytes()
-        except OSError:
-            continue
-        if int(fields[1]) == pid and fields[0] != "Z" and b"spawn_main" in cmdline:
-            out.append(int(stat.parent.name))
-    return out
-
-
 def test_cancelling_a_fluid_job_stops_its_evaluations_in_flight(tmp_path):
     """Cancelled while its worker is inside a 30-period `coarse` evaluation (a minute or more): the job stops within
     seconds instead of waiting for a result it would discard, and its worker is gone."""
@@ -327,8 +313,8 @@ def test_cancelling_a_fluid_job_stops_its_evaluations_in_flight(tmp_path):
     pid = manager.store.job(job)["pid"]
     workers = []
     try:
-        assert wait_until(lambda: _pool_workers(pid), 120, step=0.5)
-        workers = _pool_workers(pid)
+        assert wait_until(lambda: pool_workers(pid), 120, step=0.5)
+        workers = pool_workers(pid)
         time.sleep(5)  # the worker has built its grid and is stepping
         manager.cancel(job)
         info = manager.wait(job, 30)  # an evaluation takes over a minute: waiting for it would time out here
@@ -414,7 +400,7 @@ def test_local_pool_marks_a_timeout_as_failed_and_goes_on():
 def test_cli_background_jobs_and_kill(tmp_path):
     ws = tmp_path / "ws"
     cli = [sys.executable, "-m", "swimopt.app.cli"]
-    out = subprocess.run(cli + ["optimize", "--preset", "eq5", "--fidelity", "surrogate", "--updates", "400",
+    out = subprocess.run(cli + ["optimize", "--preset", "eq5", "--fidelity", "surrogate", "--updates", "5000",
                                 "--population", "64", "--out", str(ws / "long"), "--background"],
                          capture_output=True, text=True)
     assert out.returncode == 0 and "running in the background" in out.stdout

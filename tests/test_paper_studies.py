@@ -3,10 +3,13 @@ workspace), `swimopt studies run`, and `swimopt evaluate --study` replaying a sh
 import json
 import os
 import shutil
+import signal
 import sqlite3
 import subprocess
 import sys
+import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,6 +23,7 @@ from swimopt.optim.paper_studies import (STRATEGY_COMPARISONS, STUDIES, STUDIES_
                                          strategy_comparison, strategy_verdict)
 from swimopt.optim.study import load_preset
 from swimopt.solver.errors import ConfigError
+from support import searched_testA
 
 SHIPPED = sorted(STUDIES_DIR.glob("*.json")) if STUDIES_DIR.exists() else []
 RECORDINGS = sorted(STUDIES_DIR.glob("*.rrd")) if STUDIES_DIR.exists() else []
@@ -348,11 +352,8 @@ def test_verify_then_ship_an_optimum(tmp_path):
     from swimopt.optim.verify import verify_job
 
     plan = PaperStudy("testA", "efficiency", verify_grid="coarse")
-    study = load_preset("testA").with_objective("efficiency")
-    study = replace(study, case=replace(study.case, cycles=2))
     job_dir = tmp_path / "ws" / plan.name
-    run_job(JobSpec(study=study, strategy="target", target_grid="surrogate", target_updates=12, target_patience=30),
-            job_dir)
+    study = searched_testA(job_dir)
     def record(frames):  # what `swimopt studies verify` does with the frames of the finer grid's run
         return studies_cli._record_verification(frames, job_dir, plan)
 
@@ -438,6 +439,57 @@ def test_verify_then_ship_an_optimum(tmp_path):
     assert not shipped.exists() and GaitFile.read(gait_path).gait == gf.gait
 
 
+VERIFY_THEN_TERMINATE = """
+import sys
+sys.path.insert(0, sys.argv[2])  # the tests' folder
+from support import searched_testA
+from swimopt.app.cli import Terminated, sigterm_interrupts
+from swimopt.optim.verify import verify_job
+
+job_dir = sys.argv[1]
+searched_testA(job_dir)
+while verify_job(job_dir, grid="coarse", workers=1)["verify"] is None:  # climb to a local optimum
+    pass
+print("verified on coarse", flush=True)
+try:
+    with sigterm_interrupts():  # what the swimopt command runs each command in
+        verify_job(job_dir, grid="paper", workers=1)
+except Terminated:
+    sys.exit(143)
+"""
+
+
+def test_a_verification_terminated_on_its_finer_grid_leaves_no_worker_behind_and_keeps_the_last_one(tmp_path):
+    """SIGTERM while the verification's `paper` evaluation runs in its worker: the command ends at once, its worker
+    is killed with it instead of computing on for nobody (minutes on `paper`), nothing of the cut evaluation is
+    stored, and the previous verification (on `coarse`) stays in place."""
+    from support import pool_workers, wait_until
+
+    from swimopt.optim.store import pid_alive as alive
+
+    job_dir = tmp_path / "ws" / "testA"
+    proc = subprocess.Popen([sys.executable, "-c", VERIFY_THEN_TERMINATE, str(job_dir), str(Path(__file__).parent)],
+                            stdout=subprocess.PIPE, text=True)
+    workers = []
+    try:
+        assert proc.stdout.readline().strip() == "verified on coarse"
+        assert wait_until(lambda: pool_workers(proc.pid), 120, step=0.5)
+        workers = pool_workers(proc.pid)
+        before = (job_dir / "verification.json").read_text()
+        time.sleep(5)  # the worker has built the paper grid and is stepping
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(30) == 143
+        assert wait_until(lambda: not any(alive(w) for w in workers), 10)
+        assert (job_dir / "verification.json").read_text() == before
+        assert json.loads(before)["verify"]["grid"] == "coarse"
+        with sqlite3.connect(tmp_path / "ws" / "swimopt.db") as db:
+            assert {f for f, in db.execute("SELECT DISTINCT fidelity FROM results")} == {"surrogate", "coarse"}
+    finally:  # whatever happened, leave no process behind
+        for p in [proc.pid, *workers]:
+            if alive(p):
+                os.kill(p, signal.SIGKILL)
+
+
 def test_a_step_across_ref3s_symmetry_bound_is_evaluated_as_its_mirror_and_the_stores_best_design_is_verified(
         tmp_path, monkeypatch, capsys):
     """ref3's surrogate optimum lies by A2 = A1; a step of A1 below A2 leaves the set, and beyond that bound lies the
@@ -512,13 +564,11 @@ def test_a_verification_after_a_solver_change_compares_the_neighbours_with_the_c
     verdict unchanged: the centre is evaluated again by the new solver and the neighbours are compared with that."""
 
     from swimopt.optim import backends, store as store_module
+    from swimopt.optim.paper_studies import verification_status
     from swimopt.optim.verify import verify_job
 
-    study = load_preset("testA").with_objective("efficiency")
-    study = replace(study, case=replace(study.case, cycles=2))
     job_dir = tmp_path / "ws" / "testA-efficiency"
-    run_job(JobSpec(study=study, strategy="target", target_grid="surrogate", target_updates=30, target_patience=30),
-            job_dir)
+    searched_testA(job_dir, updates=30)
     before = verify_job(job_dir, grid="coarse", workers=1)
     local = before["local"]
     assert local["centre"] == before["search"]["objective"]  # the same solver: the search's own result
@@ -534,12 +584,50 @@ def test_a_verification_after_a_solver_change_compares_the_neighbours_with_the_c
 
     monkeypatch.setattr(backends.InlineBackend, "map", scaled)
     monkeypatch.setattr(store_module, "solver_fingerprint", lambda: "a newer solver")
+    plan, workspace = PaperStudy("testA", "efficiency", verify_grid="coarse"), tmp_path / "ws"
+
+    def stale():
+        store = store_module.Store(workspace, readonly=True)
+        try:
+            return verification_status(store, plan, workspace)["stale"] or ""
+        finally:
+            store.close()
+
+    assert "another version of the solver" in stale()  # `swimopt studies` says so, and ship refuses it
     after = verify_job(job_dir, grid="coarse", workers=1)
+    assert "another version of the solver" not in stale() and after["solver"] == "a newer solver"
     assert after["design"] == before["design"] and after["search"]["objective"] == after["local"]["centre"]
     assert after["local"]["centre"] == pytest.approx(factor * local["centre"], rel=1e-12)
     assert all(n["objective"] > before["search"]["objective"] for n in after["local"]["neighbours"])
     assert after["local"]["improving"] == local["improving"]
     assert after["local"]["local_optimum"] == local["local_optimum"]
+
+
+def test_after_a_solver_change_the_verification_goes_on_from_the_best_design_an_earlier_solver_found(
+        tmp_path, monkeypatch):
+    """A verification climbs through the store: its improving neighbour is the next verification's centre. After a
+    solver change the store serves nothing of the old solver's, so without more the climb would start again from
+    the search's own best; instead the best design of each earlier solver is evaluated again by the new one and
+    competes, and the climb goes on from where it was (here the new solver agrees with the old one, so that design
+    stays the best)."""
+    from swimopt.optim import store as store_module
+    from swimopt.optim.store import Store
+    from swimopt.optim.verify import best_stored, verify_job
+
+    job_dir = tmp_path / "ws" / "testA-efficiency"
+    searched_testA(job_dir, updates=2)
+    first = verify_job(job_dir, grid="coarse", workers=1)
+    assert not first["local"]["local_optimum"] and first["verify"] is None  # a neighbour improved: no fluid run
+    climbed = max((n for n in first["local"]["neighbours"]), key=lambda n: n["objective"])
+    monkeypatch.setattr(store_module, "solver_fingerprint", lambda: "a newer solver")
+    spec = JobSpec.from_dict(Store(tmp_path / "ws").job("testA-efficiency")["spec"])
+    store = Store(tmp_path / "ws")
+    assert best_stored(store, spec, "surrogate")[0] is None  # nothing by the new solver yet
+    store.close()
+    after = verify_job(job_dir, grid="coarse", workers=1)
+    assert after["design"] == climbed["design"] != first["design"]
+    assert after["local"]["centre"] == pytest.approx(climbed["objective"], rel=1e-12)
+    assert after["job_best"]["design"] == first["job_best"]["design"]  # the search's own best, evaluated again
 
 
 def test_the_stores_best_design_of_a_study_ignores_the_other_swimmers_in_the_workspace(tmp_path):

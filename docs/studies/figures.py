@@ -40,6 +40,7 @@ from swimopt.optim.study import load_preset  # noqa: E402
 from swimopt.optim.verify import read_verification  # noqa: E402
 
 OBJECTIVE_LABEL = {"efficiency": "F_eta = E_k / W_tot", "speed": "F_U (W_target = 24)"}
+OBJECTIVE_SYMBOL = {"efficiency": "F_eta", "speed": "F_U"}
 
 
 def axis_floor(values: np.ndarray, penalised: np.ndarray) -> float:
@@ -218,7 +219,7 @@ def vorticity_figure(study, events: list[dict], grid: str, cache: Path, path: Pa
             ax.text(0.02, 0.98, params_text(event["params"]),
                     transform=ax.transAxes, fontsize=7, color="k", va="top")
         value = "failed" if run["objective"] is None else f"{run['objective']:.4g}"
-        ax_row[0].set_ylabel(f"{label}\n{study.objective} here: {value}\ny (2a)")
+        ax_row[0].set_ylabel(f"{label}\n{OBJECTIVE_SYMBOL[study.objective]} here: {value}\ny (2a)")
     fig.colorbar(image, ax=axes, shrink=0.6, label="vorticity (U_ref / 2a)")
     fig.suptitle(f"{study.name}: swimming in the fluid on {grid}")
     fig.savefig(path, dpi=110)
