@@ -144,7 +144,9 @@ def verify_job(job_dir: str | Path, grid: str = "paper", step: float = 0.05, per
     store = Store(workspace)
     try:
         own = _evaluate(store, spec, search_grid, [best["design"]], workers)[0]  # by this solver (served, usually)
-        _evaluate(store, spec, search_grid, earlier_bests(store, spec, search_grid), workers)
+        earlier = earlier_bests(store, spec, search_grid)
+        if earlier:  # no evaluation backend (a Ray cluster's actors) for nothing to evaluate
+            _evaluate(store, spec, search_grid, earlier, workers)
         known, _ = best_stored(store, spec, search_grid)
         chosen = known or {"design": best["design"], "params": best["params"], "record": own}
         kept, skipped = neighbours(spec, np.array(chosen["design"]), step)
