@@ -19,6 +19,21 @@ def runtime():
     init_taichi()
 
 
+REARWARD_WAVE = (0.8, 0.6), (0.0, -math.pi / 2)  # a wave running from head to tail: the swimmer goes head first
+
+
+@pytest.fixture(scope="module")
+def one_period_on_coarse(runtime):
+    """The record of one period from rest on the `coarse` preset of the default body with the rearward wave (several
+    tests read it; the run is deterministic, so one run serves them all)."""
+    from swimopt.solver.case import CaseConfig
+    from swimopt.solver.fsi import LBMEnvironment
+    from swimopt.solver.metrics import ObjectiveConfig
+
+    env = LBMEnvironment(CaseConfig(), ObjectiveConfig(), grid="coarse", cycles=1)
+    return env.evaluate([(BodyConfig(), GaitConfig(*REARWARD_WAVE))])[0]
+
+
 TWO_LEVELS = ({"x": [-6, 6], "y": [-6, 10]}, {"x": [-2.5, 2.5], "y": [-2, 3]})
 ONE_LEVEL = ({"x": [-4, 4], "y": [-6, 6]},)  # sound from the tail reaches the far field after ~300 steps
 
@@ -106,7 +121,7 @@ def test_swimming_start_is_stable_and_keeps_the_total_momentum_zero(density):
     from swimopt.solver.fsi import SwimmerRun
 
     grid = small_grid(levels=ONE_LEVEL)
-    run = SwimmerRun(BodyConfig(density=density), GaitConfig((0.8, 0.6), (0.0, -math.pi / 2)), grid)
+    run = SwimmerRun(BodyConfig(density=density), GaitConfig(*REARWARD_WAVE), grid)
     start = np.zeros(2)  # the hinges move at t = 0 (dq/dt != 0): the base's start cancels their momentum
     lag0 = stabilisation_momentum(run) * run.dt
     peak = 0.0
@@ -127,16 +142,11 @@ def test_swimming_start_is_stable_and_keeps_the_total_momentum_zero(density):
     assert peak > 1e-4  # momentum was exchanged
 
 
-def test_rearward_travelling_wave_swims_head_first_on_the_coarse_grid():
+def test_rearward_travelling_wave_swims_head_first_on_the_coarse_grid(one_period_on_coarse):
     """One gait period from rest on the `coarse` preset: a wave running from head to tail (phi2 = -pi/2) drives the
     swimmer forward, head first, and so it starts heading -y (`wake_heading`: towards the short side of the paper's
     boxes); the metric record is complete and in the case's units."""
-    from swimopt.solver.case import CaseConfig
-    from swimopt.solver.fsi import LBMEnvironment
-    from swimopt.solver.metrics import ObjectiveConfig
-
-    env = LBMEnvironment(CaseConfig(), ObjectiveConfig(), grid="coarse", cycles=1)
-    record = env.evaluate([(BodyConfig(), GaitConfig((0.8, 0.6), (0.0, -math.pi / 2)))])[0]
+    record = one_period_on_coarse
     assert record["status"] == "ok", record["reason"]
     dx, dy = record["displacement"]
     assert record["heading"] == -math.pi / 2 and -dy > 0.02 and abs(dx) < -dy  # forward along the initial heading
@@ -189,11 +199,11 @@ def test_an_evaluation_gives_the_same_record_whatever_its_environment_evaluated_
                       window_anchor=(0.0, 0.0), name="test").to_dict()
     env = LBMEnvironment(CaseConfig(), ObjectiveConfig(), grid=spec, cycles=1)
     body = BodyConfig()
-    first = env.evaluate_one(body, GaitConfig((0.8, 0.6), (0.0, -math.pi / 2)))
+    first = env.evaluate_one(body, GaitConfig(*REARWARD_WAVE))
     grid = env._grid
     assert grid.window.shifts > 0
     other = env.evaluate_one(body, GaitConfig((0.5, 0.9), (0.0, -2.5)))
-    again = env.evaluate_one(body, GaitConfig((0.8, 0.6), (0.0, -math.pi / 2)))
+    again = env.evaluate_one(body, GaitConfig(*REARWARD_WAVE))
     assert env._grid is grid
 
     def physics(record):
@@ -204,7 +214,7 @@ def test_an_evaluation_gives_the_same_record_whatever_its_environment_evaluated_
     assert physics(again) == physics(first)
 
 
-def test_a_run_faster_than_the_grids_mach_limit_is_a_failed_evaluation_that_says_so():
+def test_a_run_faster_than_the_grids_mach_limit_is_a_failed_evaluation_that_says_so(one_period_on_coarse):
     """The guard rail on compressibility: the same one-period run as above on a `coarse` grid whose `mach_limit` lies
     below the highest lattice Mach number the run reaches stops as diverged, names the Mach number in its reason
     and records how fast the fluid got (`mach_max` above the limit); under the preset's limit it is a success."""
@@ -213,8 +223,8 @@ def test_a_run_faster_than_the_grids_mach_limit_is_a_failed_evaluation_that_says
     from swimopt.solver.lbm.gridconfig import load_grid_config
     from swimopt.solver.metrics import ObjectiveConfig
 
-    pair = (BodyConfig(), GaitConfig((0.8, 0.6), (0.0, -math.pi / 2)))
-    ok = LBMEnvironment(CaseConfig(), ObjectiveConfig(), grid="coarse", cycles=1).evaluate([pair])[0]
+    pair = (BodyConfig(), GaitConfig(*REARWARD_WAVE))
+    ok = one_period_on_coarse
     assert ok["status"] == "ok", ok["reason"]
     limit = 0.8 * ok["mach_max"]
     spec = {**load_grid_config("coarse").to_dict(), "mach_limit": limit, "name": "coarse-strict"}
@@ -240,7 +250,7 @@ def test_a_long_head_link_and_a_short_tail_stay_inside_the_finest_level():
     record = LBMEnvironment(CaseConfig(), ObjectiveConfig(), grid="coarse", cycles=1).evaluate([(body, gait)])[0]
     assert record["status"] == "ok", record["reason"]
 
-def test_per_cycle_metrics_give_every_shorter_run_and_an_early_stop_is_a_shorter_run():
+def test_per_cycle_metrics_give_every_shorter_run_and_an_early_stop_is_a_shorter_run(one_period_on_coarse):
     """A run of two periods from rest lists the metrics of both; its last period's are the record's, and its first
     period's are those of a one-period run (the run is deterministic, so an N-cycle evaluation also gives the
     objective of every shorter one). The two-period run is a run of up to 3 periods stopped by a rule that the
@@ -251,8 +261,8 @@ def test_per_cycle_metrics_give_every_shorter_run_and_an_early_stop_is_a_shorter
     from swimopt.solver.metrics import ObjectiveConfig, last_period_change
     from swimopt.solver.periodic import PeriodicStop
 
-    pair = (BodyConfig(), GaitConfig((0.8, 0.6), (0.0, -math.pi / 2)))
-    one = LBMEnvironment(CaseConfig(), ObjectiveConfig(), grid="coarse", cycles=1).evaluate([pair])[0]
+    pair = (BodyConfig(), GaitConfig(*REARWARD_WAVE))
+    one = one_period_on_coarse
     stop = PeriodicStop(1.0, periods=1, min_cycles=2)
     env = LBMEnvironment(CaseConfig(), ObjectiveConfig(), grid="coarse", cycles=3, until_periodic=stop)
     two = env.evaluate([pair])[0]
@@ -309,7 +319,7 @@ def test_a_window_shift_leaves_the_hydrodynamic_wrench_unchanged():
     wrenches = {}
     for shift in (False, True):
         grid = small_grid()
-        run = SwimmerRun(BodyConfig(), GaitConfig((0.8, 0.6), (0.0, -math.pi / 2)), grid)
+        run = SwimmerRun(BodyConfig(), GaitConfig(*REARWARD_WAVE), grid)
         trace = []
 
         def hook(g, run=run, trace=trace):
