@@ -211,9 +211,10 @@ RESULT_METRICS = ("speed", "work", "positive_work", "negative_work", "efficiency
 
 def result_row(stage: str, source: str, fidelity: str, params: dict[str, float],
                metrics: dict[str, Any]) -> dict[str, Any]:
-    """One row of a results table: the stage (`search`: the best of the search on a grid; `best stored`: the design
-    the verification took, found on the target grid by another job; `verified`: the verified design re-evaluated on
-    the verification grid), where the design comes from, the grid of its metrics, the free parameters, U_t, W_tot,
+    """One row of a results table: the stage (`search`: the best of the search on a grid, as the search evaluated
+    it; `best stored`: the design the verification took on the target grid, as the verification's solver evaluated
+    it, when that is not the search's best as the search recorded it; `verified`: the verified design re-evaluated
+    on the verification grid), where the design comes from, the grid of its metrics, the free parameters, U_t, W_tot,
     the positive and negative work of P_tot, F_eta, F_U, and `returned`: the share of the positive work that the
     fluid gives back, |W-| / W+ (0 when P_tot is never negative; 1 for the surrogate's perfect fluid)."""
     row = {"stage": stage, "source": source, "fidelity": fidelity, "params": dict(params),
@@ -224,25 +225,32 @@ def result_row(stage: str, source: str, fidelity: str, params: dict[str, float],
 
 def results_table(store: Store, study: PaperStudy, workspace: str | Path) -> list[dict[str, Any]]:
     """The study's optimum as far as its search got: the best design on each fidelity of the search (the surrogate's
-    beside the fluid's), then, once `swimopt studies verify` ran, the design it verified on the target grid when
-    another job (or an earlier verification) found it, and that design re-evaluated on the verification grid.
-    Empty when the study has no search in the workspace."""
+    beside the fluid's), then, once `swimopt studies verify` ran, the design it verified on the target grid with
+    the metrics it had there, when it is not the search's own best as the search recorded it (another job or an
+    earlier verification found it, or the search's solver is not the verification's), and that design
+    re-evaluated on the verification grid. Empty when the study has no search in the workspace."""
     if store.job(study.name) is None:
         return []
+    own = best_by(store.events(study.name), "fidelity")
     rows = [result_row("search", f"best of the search on {fidelity} (evaluation {event['id']})", fidelity,
-                       event["params"], event["metrics"])
-            for fidelity, event in best_by(store.events(study.name), "fidelity").items()]
+                       event["params"], event["metrics"]) for fidelity, event in own.items()]
     check = read_verification(Path(workspace) / study.name)
-    grid = None if check is None else check["search"]["grid"]
-    source = None if check is None else check.get("found_by", {"job": study.name})
-    if check is not None and (source is None or source["job"] != study.name) and check["search"]["status"] == STATUS_OK:
-        where = "evaluated by no search: a verification's neighbour" if source is None else \
-            f"evaluation {source['evaluation']} of {source['job']}"
-        rows.append(result_row("best stored", f"the best {grid} design the store holds ({where})", grid,
-                               check["params"], check["search"]["metrics"]))
+    if check is not None and check["search"]["status"] == STATUS_OK:
+        grid, source = check["search"]["grid"], check.get("found_by", {"job": study.name})
+        searched = own.get(grid)
+        metrics = check["search"]["metrics"]
+        if searched is not None and [float(v) for v in searched["design"]] == check["design"]:
+            if any(float(searched["metrics"][k]) != float(metrics[k]) for k in RESULT_METRICS):
+                rows.append(result_row("best stored", f"the search's best on {grid} (evaluation {searched['id']}) "
+                                       "evaluated again by the verification's solver", grid, check["params"], metrics))
+        else:
+            where = "evaluated by no search: a verification's neighbour" if source is None else \
+                f"evaluation {source['evaluation']} of {source['job']}"
+            rows.append(result_row("best stored", f"the best {grid} design the store holds ({where})", grid,
+                                   check["params"], metrics))
     if check is not None and check["verify"] is not None and check["verify"]["status"] == STATUS_OK:
-        rows.append(result_row("verified", f"the {grid} optimum re-evaluated", check["verify"]["grid"],
-                               check["params"], check["verify"]["metrics"]))
+        rows.append(result_row("verified", f"the {check['search']['grid']} optimum re-evaluated",
+                               check["verify"]["grid"], check["params"], check["verify"]["metrics"]))
     return rows
 
 

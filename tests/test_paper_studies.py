@@ -564,7 +564,7 @@ def test_a_verification_after_a_solver_change_compares_the_neighbours_with_the_c
     verdict unchanged: the centre is evaluated again by the new solver and the neighbours are compared with that."""
 
     from swimopt.optim import backends, store as store_module
-    from swimopt.optim.paper_studies import verification_status
+    from swimopt.optim.paper_studies import optimum_by_grid, results_table, verification_status
     from swimopt.optim.verify import verify_job
 
     job_dir = tmp_path / "ws" / "testA-efficiency"
@@ -601,6 +601,17 @@ def test_a_verification_after_a_solver_change_compares_the_neighbours_with_the_c
     assert all(n["objective"] > before["search"]["objective"] for n in after["local"]["neighbours"])
     assert after["local"]["improving"] == local["improving"]
     assert after["local"]["local_optimum"] == local["local_optimum"]
+    # the results table gives the search's best as the search evaluated it and, beside it, as the solver of the
+    # verification evaluated it again; that row stands for the study's optimum on the grid
+    store = store_module.Store(workspace, readonly=True)
+    rows = results_table(store, plan, workspace)
+    store.close()
+    searched, again = (r for r in rows if r["fidelity"] == after["search"]["grid"])
+    assert (searched["stage"], again["stage"]) == ("search", "best stored") and "evaluated again" in again["source"]
+    assert searched["params"] == again["params"] == after["params"]
+    assert searched["efficiency"] == before["search"]["objective"]
+    assert again["efficiency"] == after["search"]["objective"] == pytest.approx(factor * searched["efficiency"])
+    assert optimum_by_grid(rows)[after["search"]["grid"]] is again
 
 
 def test_after_a_solver_change_the_verification_goes_on_from_the_best_design_an_earlier_solver_found(

@@ -15,7 +15,8 @@ also draws `<name>-vorticity-<grid>.png`: the vorticity around the best design o
 design its verification took, when another job or a verification's neighbour found a better one) and around the
 surrogate's best design, each swimming `--cycles` periods from rest in the fluid on that grid, at the middle and
 the end of the last period. Each run is made once and its two frames kept in the study's job directory
-(`snapshots/`, the evaluation's frame files); a later call draws from them.
+(`snapshots/`, the evaluation's frame files); a later call draws from them, until the solver's source changes
+(the run is then made again).
 """
 from __future__ import annotations
 
@@ -35,7 +36,7 @@ from swimopt.app.recording import VORTICITY_RANGE, load_frame  # noqa: E402
 from swimopt.optim.backends import FrameWriter  # noqa: E402
 from swimopt.optim.jobs.directory import best_by  # noqa: E402
 from swimopt.optim.paper_studies import STUDIES, search_progress  # noqa: E402
-from swimopt.optim.store import DB_NAME, Store  # noqa: E402
+from swimopt.optim.store import DB_NAME, Store, solver_fingerprint  # noqa: E402
 from swimopt.optim.study import load_preset  # noqa: E402
 from swimopt.optim.verify import read_verification  # noqa: E402
 
@@ -164,11 +165,12 @@ def joint_power_figure(study, events: list[dict], path: Path, verification: dict
 def snapshot_frames(study, event: dict, grid: str, cache: Path, cycles: int,
                     threads: int | None) -> tuple[list[dict], dict]:
     """Frames at the middle and the end of the last of `cycles` periods of `event`'s design swimming from rest on
-    `grid`, and the run's record (`record.json`: its status and objective): computed once (one fluid evaluation),
-    then read from `cache`."""
+    `grid`, and the run's record (`record.json`: its status, objective and solver): computed once (one fluid
+    evaluation), then read from `cache` while the solver is the one that made them."""
     directory = cache / f"{grid}-{cycles}-evaluation-{event['id']}"
     done = directory / "record.json"
-    if not done.exists():
+    solver = solver_fingerprint()
+    if not done.exists() or json.loads(done.read_text()).get("solver") != solver:
         import shutil
 
         from swimopt.solver.fsi import LBMEnvironment
@@ -184,7 +186,7 @@ def snapshot_frames(study, event: dict, grid: str, cache: Path, cycles: int,
         ok = record.get("status") == "ok"
         done.write_text(json.dumps({"evaluation": event["id"], "fidelity": event["fidelity"], "grid": grid,
                                     "status": record.get("status"), "objective": config.objective.value(record)
-                                    if ok else None}))
+                                    if ok else None, "solver": solver}))
     return [load_frame(p) for p in sorted(directory.glob("*/[0-9]*.npz"))], json.loads(done.read_text())
 
 
