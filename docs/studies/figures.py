@@ -105,20 +105,24 @@ def params_text(params: dict[str, float], per_line: int = 3) -> str:
 
 def verified_elsewhere(events: list[dict], verification: dict | None) -> dict | None:
     """The design the verification took on the search's grid, as an evaluation of the study (`id`, `design`,
-    `params`, `metrics`, `fidelity`, and `source`: where it came from), when it is not the search's own best there
-    (another job's evaluation, or an earlier verification's neighbour); else None."""
+    `params`, `metrics`, `fidelity`, `source`: where it came from, and `again`: whether it is the search's own best
+    evaluated again), when it is not the search's own best there as the search recorded it (another job's
+    evaluation, an earlier verification's neighbour, or the search's best evaluated again by the verification's
+    solver); else None."""
     if verification is None or verification["search"]["status"] != "ok":
         return None
     grid = verification["search"]["grid"]
     own = best_by(events, "fidelity").get(grid)
-    if own is not None and [float(v) for v in own["design"]] == verification["design"]:
-        return None
     found = verification.get("found_by")
+    source = "a verification's neighbour" if found is None else f"evaluation {found['evaluation']} of {found['job']}"
+    again = own is not None and [float(v) for v in own["design"]] == verification["design"]
+    if again:
+        if own["metrics"].get("efficiency") == verification["search"]["metrics"].get("efficiency"):
+            return None
+        source = f"evaluation {own['id']} again, current solver"
     key = hashlib.sha1(json.dumps(verification["design"]).encode()).hexdigest()[:10]
     return {"id": f"design-{key}", "design": verification["design"], "params": verification["params"],
-            "metrics": verification["search"]["metrics"], "fidelity": grid,
-            "source": "a verification's neighbour" if found is None else
-            f"evaluation {found['evaluation']} of {found['job']}"}
+            "metrics": verification["search"]["metrics"], "fidelity": grid, "source": source, "again": again}
 
 
 def joint_power_figure(study, events: list[dict], path: Path, verification: dict | None = None) -> Path | None:
@@ -129,7 +133,8 @@ def joint_power_figure(study, events: list[dict], path: Path, verification: dict
               for f, e in best_by(events, "fidelity").items() if f != "surrogate" and e["metrics"].get("joint_power")]
     other = verified_elsewhere(events, verification)
     if other is not None and other["metrics"].get("joint_power"):
-        panels.append((f"{other['fidelity']}: the store's best, {other['source']}", other["design"],
+        title = other["source"] if other["again"] else f"the store's best, {other['source']}"
+        panels.append((f"{other['fidelity']}: {title}", other["design"],
                        other["params"], other["metrics"]))
     if verification and verification["verify"] and verification["verify"]["metrics"].get("joint_power"):
         panels.append((f"{verification['verify']['grid']}: the {verification['search']['grid']} optimum verified",
