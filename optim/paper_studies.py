@@ -223,6 +223,17 @@ def result_row(stage: str, source: str, fidelity: str, params: dict[str, float],
     return row
 
 
+def verified_design_kind(check: dict[str, Any], searched: dict[str, Any] | None) -> str | None:
+    """How the design a verification (`check`) took on the search grid stands to the search's own best there as
+    the search recorded it (`searched`: that evaluation event, or None): `again` (the same design with other
+    metrics: evaluated again by the verification's solver), `stored` (another design: another job's evaluation or
+    a verification's neighbour) or None (the search's own record of it)."""
+    if searched is None or [float(v) for v in searched["design"]] != check["design"]:
+        return "stored"
+    metrics = check["search"]["metrics"]
+    return "again" if any(float(searched["metrics"][k]) != float(metrics[k]) for k in RESULT_METRICS) else None
+
+
 def results_table(store: Store, study: PaperStudy, workspace: str | Path) -> list[dict[str, Any]]:
     """The study's optimum as far as its search got: the best design on each fidelity of the search (the surrogate's
     beside the fluid's), then, once `swimopt studies verify` ran, the design it verified on the target grid with
@@ -237,13 +248,12 @@ def results_table(store: Store, study: PaperStudy, workspace: str | Path) -> lis
     check = read_verification(Path(workspace) / study.name)
     if check is not None and check["search"]["status"] == STATUS_OK:
         grid, source = check["search"]["grid"], check.get("found_by", {"job": study.name})
-        searched = own.get(grid)
-        metrics = check["search"]["metrics"]
-        if searched is not None and [float(v) for v in searched["design"]] == check["design"]:
-            if any(float(searched["metrics"][k]) != float(metrics[k]) for k in RESULT_METRICS):
-                rows.append(result_row("best stored", f"the search's best on {grid} (evaluation {searched['id']}) "
-                                       "evaluated again by the verification's solver", grid, check["params"], metrics))
-        else:
+        searched, metrics = own.get(grid), check["search"]["metrics"]
+        kind = verified_design_kind(check, searched)
+        if kind == "again":
+            rows.append(result_row("best stored", f"the search's best on {grid} (evaluation {searched['id']}) "
+                                   "evaluated again by the verification's solver", grid, check["params"], metrics))
+        elif kind == "stored":
             where = "evaluated by no search: a verification's neighbour" if source is None else \
                 f"evaluation {source['evaluation']} of {source['job']}"
             rows.append(result_row("best stored", f"the best {grid} design the store holds ({where})", grid,

@@ -35,7 +35,7 @@ import numpy as np  # noqa: E402
 from swimopt.app.recording import VORTICITY_RANGE, load_frame  # noqa: E402
 from swimopt.optim.backends import FrameWriter  # noqa: E402
 from swimopt.optim.jobs.directory import best_by  # noqa: E402
-from swimopt.optim.paper_studies import STUDIES, search_progress  # noqa: E402
+from swimopt.optim.paper_studies import STUDIES, search_progress, verified_design_kind  # noqa: E402
 from swimopt.optim.store import DB_NAME, Store, solver_fingerprint  # noqa: E402
 from swimopt.optim.study import load_preset  # noqa: E402
 from swimopt.optim.verify import read_verification  # noqa: E402
@@ -113,12 +113,13 @@ def verified_elsewhere(events: list[dict], verification: dict | None) -> dict | 
         return None
     grid = verification["search"]["grid"]
     own = best_by(events, "fidelity").get(grid)
+    kind = verified_design_kind(verification, own)
+    if kind is None:
+        return None
     found = verification.get("found_by")
     source = "a verification's neighbour" if found is None else f"evaluation {found['evaluation']} of {found['job']}"
-    again = own is not None and [float(v) for v in own["design"]] == verification["design"]
+    again = kind == "again"
     if again:
-        if own["metrics"].get("efficiency") == verification["search"]["metrics"].get("efficiency"):
-            return None
         source = f"evaluation {own['id']} again, current solver"
     key = hashlib.sha1(json.dumps(verification["design"]).encode()).hexdigest()[:10]
     return {"id": f"design-{key}", "design": verification["design"], "params": verification["params"],
