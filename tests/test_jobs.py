@@ -139,8 +139,11 @@ def test_chain_transfers_twice_each_time_alpha_falls_below_alpha_c(tmp_path):
     assert switches["middle"]["start"] == switches["target"]["start"] == "transfer"
     # alpha of the middle phase is measured from the transferred policy's own spread: it starts at 1
     assert len(switches["target"]["previous_spreads"]) == len(middle) + 1
-    first_target = [e for e in events if e["type"] == "evaluation" and e["phase"] == "target"]
-    assert np.allclose(np.mean([e["design"] for e in first_target], 0), middle[-1]["stats"]["policy/mean"], atol=0.25)
+    # the target phase's first population is drawn from the policy the middle phase ended with
+    targets = [e for e in events if e["type"] == "evaluation" and e["phase"] == "target"]
+    first_target = [e["design"] for e in targets if e["update"] == targets[0]["update"]]
+    assert len(first_target) == js.population_size
+    assert np.allclose(np.mean(first_target, 0), middle[-1]["stats"]["policy/mean"], atol=0.25)
     assert result.status == "finished"
 
 
