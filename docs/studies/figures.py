@@ -116,11 +116,14 @@ def verified_elsewhere(events: list[dict], verification: dict | None) -> dict | 
     kind = verified_design_kind(verification, own)
     if kind is None:
         return None
-    found = verification.get("found_by")
-    source = "a verification's neighbour" if found is None else f"evaluation {found['evaluation']} of {found['job']}"
     again = kind == "again"
+    found = verification.get("found_by")
     if again:
         source = f"evaluation {own['id']} again, current solver"
+    elif found is None:
+        source = "a verification's neighbour"
+    else:
+        source = f"evaluation {found['evaluation']} of {found['job']}"
     key = hashlib.sha1(json.dumps(verification["design"]).encode()).hexdigest()[:10]
     return {"id": f"design-{key}", "design": verification["design"], "params": verification["params"],
             "metrics": verification["search"]["metrics"], "fidelity": grid, "source": source, "again": again}
