@@ -21,7 +21,7 @@ from swimopt.optim.gaitfile import GaitFile
 from swimopt.optim.jobs.directory import best_by, evaluation_counts, gait_file, read_history, read_job_spec
 from swimopt.optim.jobs.spec import JobSpec
 from swimopt.optim import store as store_module
-from swimopt.optim.store import Store
+from swimopt.optim.store import Store, job_status
 from swimopt.optim.study import load_preset
 from swimopt.optim.verify import best_stored, read_verification
 from swimopt.solver.errors import ConfigError, check_number
@@ -200,7 +200,7 @@ def search_progress(store: Store, study: PaperStudy) -> dict[str, Any] | None:
             per_fidelity[e["fidelity"]] = per_fidelity.get(e["fidelity"], 0) + 1
         elif e["type"] == "evaluation":
             compute[e["fidelity"]] = compute.get(e["fidelity"], 0.0) + float(e["metrics"].get("wall_s") or 0.0)
-    return {"status": row["status"], "phase": row["phase"], "updates": sum(per_fidelity.values()),
+    return {"status": job_status(row), "phase": row["phase"], "updates": sum(per_fidelity.values()),
             "updates_per_fidelity": per_fidelity, "update_budget": study.update_budget,
             "evaluations": row["evaluations"], "compute_s": compute, "best": best, "error": row["error"]}
 
@@ -362,9 +362,10 @@ def ship(study: PaperStudy, workspace: str | Path, to_dir: str | Path | None = N
     if row is None:
         raise ConfigError("study", study.name, f"has no search in {workspace} (swimopt studies run {study.name})")
     if row["status"] != "finished":
-        then = ("wait for it to end" if row["status"] == "running"
+        status = job_status(row)
+        then = ("wait for it to end" if status == "running"
                 else f"resume it with swimopt studies run {study.name}")
-        raise ConfigError("study", study.name, f"search is {row['status']}, not finished: {then}")
+        raise ConfigError("study", study.name, f"search is {status}, not finished: {then}")
     check = read_verification(job_dir)
     if check is None or check["verify"] is not None and check["verify"]["grid"] != study.verify_grid:
         raise ConfigError("study", study.name, f"is not verified at {study.verify_grid} yet (swimopt studies verify "

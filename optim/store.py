@@ -1,7 +1,8 @@
 """The persistent store of a workspace: one SQLite database, `<workspace>/swimopt.db`.
 
 Tables (schema version `SCHEMA_VERSION`, kept in `PRAGMA user_version`)
-- `jobs`: one row per job (spec, status, phase, progress, best objective, evaluation counts, pid, directory);
+- `jobs`: one row per job (spec, status, phase, progress, best objective, evaluation counts, directory; while it
+  runs, its process: `pid` and `process`, which tells that process from a later one given the same pid);
 - `results`: every evaluation ever computed, keyed by what determines it (body, gait, fidelity, the fidelity's
   options, cycles and the solver's source, `solver_fingerprint()`): metrics, status, wall time, worker. An
   identical evaluation is served from here instead of recomputed; a changed solver computes it again;
@@ -32,13 +33,13 @@ from typing import Any, Iterable, Mapping
 from swimopt.solver.errors import ConfigError
 
 DB_NAME = "swimopt.db"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 _SQLITE_HEADER = b"SQLite format 3\x00"
 _TABLES = ("jobs", "results", "events", "checkpoints")
 _SCHEMA = """
 CREATE TABLE jobs (
     id TEXT PRIMARY KEY, name TEXT, spec TEXT, status TEXT, phase TEXT, pid INTEGER, progress REAL,
-    best_objective REAL, evaluations TEXT, out_dir TEXT, created TEXT, updated TEXT, error TEXT);
+    best_objective REAL, evaluations TEXT, out_dir TEXT, created TEXT, updated TEXT, error TEXT, process TEXT);
 CREATE TABLE results (
     key TEXT PRIMARY KEY, fidelity TEXT, fidelity_options TEXT, cycles INTEGER, body TEXT, gait TEXT, metrics TEXT,
     status TEXT, wall_s REAL, worker TEXT, created TEXT, solver TEXT);
@@ -47,11 +48,13 @@ CREATE TABLE events (
 CREATE TABLE checkpoints (
     job_id TEXT, seq INTEGER, payload TEXT, created TEXT, PRIMARY KEY (job_id, seq));
 """
-# from the first, unversioned layout (user_version 0): the results' `grid` column held the fidelity's options
+# from each version to the next: 0, the first, unversioned layout, whose results' `grid` column held the fidelity's
+# options; 1, whose jobs named their process by its pid alone
 _MIGRATIONS = {0: ("ALTER TABLE results RENAME COLUMN grid TO fidelity_options",
-                   "ALTER TABLE results ADD COLUMN solver TEXT")}
+                   "ALTER TABLE results ADD COLUMN solver TEXT"),
+               1: ("ALTER TABLE jobs ADD COLUMN process TEXT",)}
 _JOB_COLUMNS = ("id", "name", "spec", "status", "phase", "pid", "progress", "best_objective", "evaluations",
-                "out_dir", "created", "updated", "error")
+                "out_dir", "created", "updated", "error", "process")
 _JOB_FIELDS = frozenset(_JOB_COLUMNS) - {"id", "created"}
 CACHEABLE = ("ok", "diverged", "invalid")  # deterministic outcomes; timeouts and crashes are not cached
 _WHAT_TO_DO = ("nothing was changed; restore it from a backup, or move it away (e.g. to swimopt.db.broken) to "
@@ -265,10 +268,10 @@ class Store:
             if row is None:
                 raise ConfigError("job", job_id, f"no such job in {self.workspace}")
             other = row["pid"]
-            if row["status"] == "running" and other and other != pid and pid_alive(other):
+            if other != pid and job_runs(row):
                 raise ConfigError("job", job_id, f"is running (process {other}); stop it first (swimopt kill "
                                   f"{job_id}) or wait for it to finish")
-            self.update_job(job_id, status="running", pid=pid, error=None)
+            self.update_job(job_id, status="running", pid=pid, process=process_identity(pid), error=None)
 
     def job(self, job_id: str) -> dict[str, Any] | None:
         row = self.db.execute(f"SELECT {', '.join(_JOB_COLUMNS)} FROM jobs WHERE id = ?", (job_id,)).fetchone()
@@ -395,6 +398,38 @@ class _Transaction:
         if self.outer:
             self.db.execute("ROLLBACK" if exc_type else "COMMIT")
         return False
+
+
+def job_runs(row: Mapping[str, Any]) -> bool:
+    """Whether the job of a `jobs` row runs: its status says so and the process it names is alive and is the one
+    that claimed it. A pid alone can mislead: after a reboot, or in a workspace copied from another machine while
+    its job ran, the pid may belong to an unrelated process, which must neither block a resume nor receive the
+    job's SIGTERM. A row without a process identity (written by swimopt before the store's schema 2, or where
+    `/proc` is missing) is judged by its pid alone."""
+    if row["status"] != "running" or not pid_alive(row["pid"]):
+        return False
+    claimed, now_running = row.get("process"), process_identity(row["pid"])
+    return claimed is None or now_running is None or claimed == now_running
+
+
+def job_status(row: Mapping[str, Any]) -> str:
+    """A job row's status as it stands: `interrupted` for one whose row says running but whose process is gone
+    (kill -9, a crash, a reboot, a workspace copied while it ran), so that it can be resumed."""
+    return "interrupted" if row["status"] == "running" and not job_runs(row) else row["status"]
+
+
+def process_identity(pid: int | None) -> str | None:
+    """What tells process `pid` from any later one given the same pid: the machine's boot (Linux's boot id) and the
+    process's start time since that boot (`/proc/<pid>/stat`, field 22, in clock ticks). None where `/proc` is
+    missing or the process is gone."""
+    if not pid:
+        return None
+    try:
+        boot = Path("/proc/sys/kernel/random/boot_id").read_text().strip()
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        return f"{boot}/{stat.rsplit(')', 1)[1].split()[19]}"
+    except (OSError, IndexError):
+        return None
 
 
 def pid_alive(pid: int | None) -> bool:

@@ -268,6 +268,39 @@ def test_background_job_kill_minus_9_then_resume(tmp_path):
     assert later[0]["seq"] == 11
 
 
+def test_a_job_whose_pid_now_belongs_to_another_process_resumes_and_that_process_is_left_alone(tmp_path, capsys):
+    """A workspace copied from another machine while its job ran (or kept across a reboot): its row says running,
+    in a process whose pid here belongs to an unrelated process. The job lists as interrupted, `swimopt kill`
+    signals nothing, and the job resumes to the uninterrupted job's history. The same row naming that process as
+    the one that claimed it (its boot and start time) is running, and `kill` stops it."""
+    from swimopt.app.cli import main
+    js = spec("ctl")
+    whole = run_job(js, tmp_path / "a" / "whole")
+    with pytest.raises(KeyboardInterrupt):
+        run_job(js, tmp_path / "b" / "job", reporter=CrashAfter(45))
+    ws = tmp_path / "b"
+    unrelated = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+    try:
+        Store(ws).update_job("job", status="running", pid=unrelated.pid, process="another-machine/12345")
+        assert JobManager(ws).get("job").status == "interrupted"
+        assert main(["kill", "job", "--workspace", str(ws)]) == 1
+        assert "not running (interrupted)" in capsys.readouterr().out
+        JobManager(ws).cancel("job")
+        time.sleep(0.5)
+        assert unrelated.poll() is None  # no SIGTERM reached it
+        assert run_job(None, ws / "job", resume=True).status == whole.status == "finished"
+        assert comparable(Store(ws).events("job")) == comparable(read_history(tmp_path / "a" / "whole"))
+
+        Store(ws).update_job("job", status="running", pid=unrelated.pid,
+                             process=store_module.process_identity(unrelated.pid))
+        assert JobManager(ws).get("job").status == "running"
+        assert main(["kill", "job", "--workspace", str(ws)]) == 0
+        assert unrelated.wait(10) == -signal.SIGTERM
+    finally:
+        unrelated.kill()
+        unrelated.wait()
+
+
 def test_cancel_a_running_job(tmp_path):
     manager = JobManager(tmp_path)
     job = manager.start(spec("ctl", updates=400, target_updates=400, spread_tol=0.0, alpha_c=1e-9))

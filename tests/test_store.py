@@ -99,6 +99,7 @@ def test_an_unversioned_store_is_migrated_and_keeps_its_jobs(tmp_path, capsys):
     assert store.db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
     columns = [r[1] for r in store.db.execute("PRAGMA table_info(results)")]
     assert "fidelity_options" in columns and "grid" not in columns and "solver" in columns
+    assert "process" in [r[1] for r in store.db.execute("PRAGMA table_info(jobs)")]
     assert [j["id"] for j in store.jobs()] == ["old"] and store.count_results() == 1
     store.close()
     assert main(["jobs", "--workspace", str(tmp_path / "ws"), "--json"]) == 0

@@ -13,7 +13,7 @@ from typing import Mapping
 from swimopt.optim.gaitfile import GaitFile, provenance
 from swimopt.optim.jsonfile import read_json_file
 from swimopt.optim.jobs.spec import SOURCE_FIDELITY, JobSpec
-from swimopt.optim.store import Store, pid_alive
+from swimopt.optim.store import Store, job_runs
 from swimopt.optim.study import StudyConfig
 from swimopt.solver.errors import ConfigError
 from swimopt.solver.metrics import STATUS_OK
@@ -33,7 +33,7 @@ def create_job(store: Store, spec: JobSpec, job_id: str, overwrite: bool = False
     spec.study.feasible_set()  # raises InfeasibleError naming the rows
     out = store.workspace / job_id
     existing = store.job(job_id)
-    if existing is not None and existing["status"] == "running" and pid_alive(existing["pid"]):
+    if existing is not None and job_runs(existing):
         raise ConfigError("--out", str(out), f"holds a job that is running (process {existing['pid']}); stop it "
                           f"first (swimopt kill {job_id}) or choose another directory")
     if existing is not None or (out / "history.jsonl").exists():

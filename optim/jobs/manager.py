@@ -18,7 +18,7 @@ from typing import Callable
 from swimopt.optim.gaitfile import GaitFile
 from swimopt.optim.jobs.directory import create_job, export_gait
 from swimopt.optim.jobs.spec import JobSpec
-from swimopt.optim.store import Store, pid_alive
+from swimopt.optim.store import Store, job_runs, job_status
 from swimopt.solver.errors import ConfigError
 
 
@@ -88,14 +88,15 @@ class JobManager:
         return self._info(row)
 
     def cancel(self, job_id: str) -> None:
-        info = self.get(job_id)
-        pid = self.store.job(job_id)["pid"]
-        if info.status != "running" or not pid:
+        """SIGTERM to the job's process, if it runs (a pid that now belongs to another process gets nothing)."""
+        self.get(job_id)  # names an unknown job
+        row = self.store.job(job_id)
+        if not job_runs(row):
             return
         try:
-            os.kill(pid, signal.SIGTERM)
+            os.kill(row["pid"], signal.SIGTERM)
         except ProcessLookupError:
-            self.store.update_job(job_id, status="interrupted", pid=None)
+            self.store.update_job(job_id, status="interrupted", pid=None, process=None)
 
     def wait(self, job_id: str, timeout_s: float = 600.0) -> JobInfo:
         deadline = time.monotonic() + timeout_s
@@ -116,10 +117,7 @@ class JobManager:
         return Path(self.get(job_id).out_dir) / "recording.rrd"
 
     def _info(self, row: dict) -> JobInfo:
-        status = row["status"]
-        if status == "running" and not pid_alive(row["pid"]):
-            status = "interrupted"  # the process died (kill -9, crash, reboot): resume it
-        return JobInfo(id=row["id"], name=row["name"], status=status, phase=row["phase"] or "",
+        return JobInfo(id=row["id"], name=row["name"], status=job_status(row), phase=row["phase"] or "",
                        progress=row["progress"] or 0.0, evaluations=row["evaluations"],
                        best_objective=row["best_objective"], out_dir=row["out_dir"], created=row["created"],
                        updated=row["updated"], error=row["error"], spec=row["spec"])

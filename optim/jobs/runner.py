@@ -119,7 +119,7 @@ class JobRunner:
             if previous is not None:
                 signal.signal(signal.SIGTERM, previous)
             self.store.abandon_transaction()  # a SIGTERM inside a transaction's BEGIN or COMMIT left it open
-            self.store.update_job(self.job_id, status=status, error=error, pid=None,
+            self.store.update_job(self.job_id, status=status, error=error, pid=None, process=None,
                                   **({"phase": "done"} if status == "finished" else {}))
         return JobResult(self.job_id, status, self.best, dict(self.counts), self.total_updates, self.out,
                          dict(self.seconds))
