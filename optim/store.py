@@ -204,20 +204,20 @@ class Store:
             raise store_error(path, "is a SQLite database but not a swimopt store (it lacks the tables "
                               f"{', '.join(t for t in _TABLES if t not in tables)})")
         if version < SCHEMA_VERSION:
-            if self.readonly:
-                raise ConfigError("store", str(path), f"has schema version {version}, older than "
-                                  f"{SCHEMA_VERSION}: open it once with write access (any swimopt command that runs "
-                                  "a job) to migrate it")
-            self._migrate()
-
-    def _migrate(self) -> None:
-        with self.transaction():
-            version = self.db.execute("PRAGMA user_version").fetchone()[0]  # another process may have done it
-            while version < SCHEMA_VERSION:
-                for statement in _MIGRATIONS[version]:
-                    self.db.execute(statement)
-                version += 1
-            self.db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+            if not self.readonly:
+                _migrate(self.db)
+            elif os.access(path, os.W_OK) and os.access(self.workspace, os.W_OK):
+                # read-only by request (a listing) on a store this process may write: migrated through a
+                # connection of its own, so that every command works on a store of an older swimopt
+                db = sqlite3.connect(path, timeout=30.0, isolation_level=None)
+                try:
+                    _migrate(db)
+                finally:
+                    db.close()
+            else:
+                raise ConfigError("store", str(path), f"has schema version {version}, older than {SCHEMA_VERSION}, "
+                                  "and cannot be migrated here (the workspace or the file is not writable): open it "
+                                  "once with any swimopt command where it can be written")
 
     def _writing(self) -> None:
         if self.readonly:
@@ -398,6 +398,17 @@ class _Transaction:
         if self.outer:
             self.db.execute("ROLLBACK" if exc_type else "COMMIT")
         return False
+
+
+def _migrate(db: sqlite3.Connection) -> None:
+    """The store of connection `db` brought to `SCHEMA_VERSION` in one transaction (`_MIGRATIONS`)."""
+    with _Transaction(db):
+        version = db.execute("PRAGMA user_version").fetchone()[0]  # another process may have done it
+        while version < SCHEMA_VERSION:
+            for statement in _MIGRATIONS[version]:
+                db.execute(statement)
+            version += 1
+        db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
 
 
 def job_runs(row: Mapping[str, Any]) -> bool:

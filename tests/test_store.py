@@ -92,9 +92,11 @@ def _old_layout_store(ws: Path) -> None:
 
 
 def test_an_unversioned_store_is_migrated_and_keeps_its_jobs(tmp_path, capsys):
+    """Migrated by the first command that opens it, a listing too (it opens the store read-only, and migrates it
+    through a connection of its own: so does `swimopt studies run`, which looks before it runs)."""
     _old_layout_store(tmp_path / "ws")
-    assert main(["jobs", "--workspace", str(tmp_path / "ws"), "--json"]) == 2  # read-only listing: no migration
-    assert "schema version 0" in capsys.readouterr().err
+    assert main(["jobs", "--workspace", str(tmp_path / "ws"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)[0]["id"] == "old"
     store = Store(tmp_path / "ws")
     assert store.db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
     columns = [r[1] for r in store.db.execute("PRAGMA table_info(results)")]
@@ -104,6 +106,17 @@ def test_an_unversioned_store_is_migrated_and_keeps_its_jobs(tmp_path, capsys):
     store.close()
     assert main(["jobs", "--workspace", str(tmp_path / "ws"), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)[0]["id"] == "old"
+
+
+def test_an_older_store_that_cannot_be_written_here_is_refused_with_one_line_and_left_as_it_was(
+        tmp_path, capsys, monkeypatch):
+    _old_layout_store(tmp_path / "ws")
+    before = (tmp_path / "ws" / DB_NAME).read_bytes()
+    monkeypatch.setattr(store_module.os, "access", lambda path, mode: False)  # as for a user without write access
+    assert main(["jobs", "--workspace", str(tmp_path / "ws")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "schema version 0" in err and "cannot be migrated here" in err, err
+    assert (tmp_path / "ws" / DB_NAME).read_bytes() == before
 
 
 def test_a_store_of_a_newer_schema_is_refused(tmp_path):
