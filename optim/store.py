@@ -118,7 +118,7 @@ class Store:
         if self.workspace.exists() and not self.workspace.is_dir():
             raise ConfigError("workspace", str(self.workspace), "must be a directory (it holds swimopt.db)")
         if readonly is None:
-            readonly = self.path.exists() and not (os.access(self.path, os.W_OK) and os.access(self.workspace, os.W_OK))
+            readonly = self.path.exists() and not self._may_write()
         self.readonly = readonly
         if not self.path.exists():
             if readonly:
@@ -206,7 +206,7 @@ class Store:
         if version < SCHEMA_VERSION:
             if not self.readonly:
                 _migrate(self.db)
-            elif os.access(path, os.W_OK) and os.access(self.workspace, os.W_OK):
+            elif self._may_write():
                 # read-only by request (a listing) on a store this process may write: migrated through a
                 # connection of its own, so that every command works on a store of an older swimopt
                 db = sqlite3.connect(path, timeout=30.0, isolation_level=None)
@@ -218,6 +218,10 @@ class Store:
                 raise ConfigError("store", str(path), f"has schema version {version}, older than {SCHEMA_VERSION}, "
                                   "and cannot be migrated here (the workspace or the file is not writable): open it "
                                   "once with any swimopt command where it can be written")
+
+    def _may_write(self) -> bool:
+        """Whether this process may write the store: its file, and the workspace (for the journal's files)."""
+        return os.access(self.path, os.W_OK) and os.access(self.workspace, os.W_OK)
 
     def _writing(self) -> None:
         if self.readonly:
