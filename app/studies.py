@@ -22,9 +22,10 @@ from swimopt.optim.jobs.spec import JobSpec, plan_changes
 from swimopt.optim.paper_studies import (STRATEGY_COMPARISONS, STUDIES, PaperStudy, comparisons, design_text,
                                          get_study, results_table, search_progress, ship, strategy_comparison,
                                          study_names, verification_status)
-from swimopt.optim.verify import verify_job
+from swimopt.optim.verify import step_label, verify_climbing
 from swimopt.optim.store import DB_NAME, Store
 from swimopt.solver.errors import ConfigError, check_int
+from swimopt.solver.metrics import STATUS_OK
 
 DEFAULT_WORKSPACE = "studies"
 VERIFICATION_RECORDING = "verification.rrd"  # in the study's job directory, until it ships beside the gait file
@@ -45,6 +46,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    "a resumed search takes the new number)")
     p.add_argument("--step", type=float, default=0.05,
                    help="verify: the step of each free parameter, as a fraction of its range (default 0.05)")
+    p.add_argument("--climb", type=int, default=10,
+                   help="verify: while a neighbour improves on the design, climb: verify again from the better of "
+                        "the best neighbour and all improving steps at once, at most this many times before the "
+                        "finer grid (default 10; 0: check once)")
     p.add_argument("--to", help="ship: the folder to write <name>.json to (default: the installed assets/studies)")
     p.add_argument("--background", action="store_true", help="run: run the search in a background process")
     p.add_argument("--restart", action="store_true",
@@ -167,9 +172,18 @@ def _verify(args: argparse.Namespace) -> int:
     workers = None if args.workers is None else check_int("--workers", args.workers, lo=1, hi=4096)
     if not _has_job(Path(args.workspace), study.name):
         raise ConfigError("study", study.name, f"has no search in {args.workspace} (swimopt studies run {study.name})")
+    climb = check_int("--climb", args.climb, lo=0, hi=1000)
     job_dir = Path(args.workspace) / study.name
-    check = verify_job(job_dir, study.verify_grid, args.step, workers=workers,
-                       record=lambda frames: _record_verification(frames, job_dir, study))
+
+    def climbing(check: dict, taken: int) -> None:
+        best = max((n for n in check["local"]["neighbours"] if n["parameter"] in check["local"]["improving"]
+                    and n["objective"] is not None), key=lambda n: n["objective"])
+        print(f"not a local optimum: {step_label(best)} scores {best['objective']:.6g} against "
+              f"{check['local']['centre']:.6g}; climbing ({taken} of at most {climb})", flush=True)
+
+    check = verify_climbing(job_dir, study.verify_grid, climb, climbing, step=args.step, workers=workers,
+                            record=lambda frames: _record_verification(frames, job_dir, study),
+                            progress=_print_progress)
     source, own = check["found_by"], check["job_best"]
     where = "evaluated by no search: a verification's neighbour" if source is None else \
         f"evaluation {source['evaluation']} of {source['job']}"
@@ -177,10 +191,18 @@ def _verify(args: argparse.Namespace) -> int:
           f"{check['search']['grid']}, the best of {check['store']['evaluations']} stored evaluations of this study's "
           f"designs there ({where}" + ("" if own["design"] == check["design"] else
                                        f"; the search's own best scores {own['objective']:.6g}") + ")")
-    if check["verify"] is None:
-        print(f"{study.verify_grid:9s} not evaluated: not a local optimum on {check['search']['grid']}; "
-              f"swimopt studies verify {study.name} again checks the neighbour that improved on it")
+    failed = [step_label(n) for n in check["local"]["neighbours"] if n["status"] != STATUS_OK]
+    if check["verify"] is None and check["local"]["improving"]:
+        print(f"{study.verify_grid:9s} not evaluated: not a local optimum on {check['search']['grid']} after "
+              f"{climb} climbing steps; swimopt studies verify {study.name} goes on from the best design "
+              "stored")
+    elif check["verify"] is None:
+        print(f"{study.verify_grid:9s} not evaluated: the evaluation of {', '.join(failed) or 'the design'} on "
+              f"{check['search']['grid']} failed, so it is not known to be a local optimum")
     for part in [p for p in (check["search"], check["verify"]) if p is not None]:
+        if part["objective"] is None:  # a diverging run is a failed evaluation: nothing to ship
+            print(f"{part['grid']:9s} failed ({part['status']}): {part['metrics'].get('reason') or 'no reason given'}")
+            continue
         change = "-" if part["last_change"] is None else f"{part['last_change']:.2%}"
         print(f"{part['grid']:9s} objective {part['objective']:.6g}, last-period change {change}, "
               f"periodic: {part['periodic']}")
@@ -192,7 +214,22 @@ def _verify(args: argparse.Namespace) -> int:
           + (f"; {len(local['skipped'])} steps outside the feasible set" if local["skipped"] else "")
           + (f"; {sum(n['mirrored'] for n in local['neighbours'])} evaluated as their mirror"
              if any(n["mirrored"] for n in local["neighbours"]) else ""))
-    return 0
+    return 1 if check["verify"] is not None and check["verify"]["objective"] is None else 0
+
+
+def _print_progress(event: dict) -> None:
+    """One line per evaluation of a verification, as its result is known (a `paper` run takes an hour); the
+    search's best once computed (it is served by the store in every round of a climb)."""
+    if event["stage"] == "search" and event["cached"]:
+        return
+    if event["objective"] is None:
+        value = f"failed ({event['status']})"
+    else:
+        value = f"{event['objective']:.6g}"
+        if event["reference"]:
+            value += f" ({event['objective'] / event['reference'] - 1:+.2%} against the design)"
+    took = "served by the store" if event["cached"] else "" if event["wall_s"] is None else duration(event["wall_s"])
+    print(f"{event['grid']:9s} {event['label']}: {value}" + (f", {took}" if took else ""), flush=True)
 
 
 def _record_verification(frames: Path, job_dir: Path, study: PaperStudy) -> Path:

@@ -10,7 +10,8 @@ periodicity, and whether it is a local optimum of the grid it was found on.
   it came from;
 - **finer grid**: that design re-evaluated on `grid` (the studies: `paper`) with the job's case (30 periods from
   rest), once it is a local optimum (`verify` is None otherwise: verifying again checks the neighbour that
-  improved, so repeated verifications climb to a local optimum before the finer grid is paid for);
+  improved, so repeated verifications climb to a local optimum before the finer grid is paid for;
+  `verify_climbing` repeats it so, with a pattern move between repetitions);
 - **periodic**: the relative change of the objective over the last period (`solver.metrics.last_period_change`) at
   both grids, against `periodic_tol` (None where a record has no periods: the surrogate);
 - **local optimum**: each free parameter stepped by +-`step` of its extent in the feasible set (a step that leaves the
@@ -39,7 +40,7 @@ from swimopt.optim.jobs.spec import JobSpec
 from swimopt.optim import store as store_module
 from swimopt.optim.store import Store
 from swimopt.solver.body import BodyConfig
-from swimopt.solver.errors import ConfigError, check_number
+from swimopt.solver.errors import ConfigError, check_int, check_number
 from swimopt.solver.gait import GaitConfig
 from swimopt.solver.metrics import STATUS_OK, last_period_change
 
@@ -121,14 +122,15 @@ def found_by(store: Store, design: list[float], fidelity: str) -> dict | None:
 
 
 def verify_job(job_dir: str | Path, grid: str = "paper", step: float = 0.05, periodic_tol: float = 0.01,
-               workers: int | None = None, record: Callable[[Path], Path] | None = None) -> dict[str, Any]:
+               workers: int | None = None, record: Callable[[Path], Path] | None = None,
+               progress: Callable[[dict], None] | None = None) -> dict[str, Any]:
     """Verify the optimum of the job in `job_dir`'s study: the best design of the study that the store holds on the
     grid of the job's target task (the job's own best, unless another search of the same preset, or an earlier
     verification's neighbour, found a better one there); the verification is also written to
     `job_dir/verification.json`. `record(frames)`, when given, makes a recording in `job_dir` of the frames of the
     finer grid's last period (a directory of `optim.backends.FrameWriter` files) and returns its path; it is called
     when that evaluation runs (not when the store serves it: an earlier verification's recording of the same design
-    is kept)."""
+    is kept). `progress(event)`, when given, is told of each evaluation as its result is known (`_progress`)."""
     check_number("step", step, lo=0.0, hi=0.5, lo_open=True)
     check_number("periodic_tol", periodic_tol, lo=0.0, lo_open=True)
     job_dir = Path(job_dir)
@@ -143,22 +145,27 @@ def verify_job(job_dir: str | Path, grid: str = "paper", step: float = 0.05, per
     workspace, _ = workspace_of(job_dir)
     store = Store(workspace)
     try:
-        own = _evaluate(store, spec, search_grid, [best["design"]], workers)[0]  # by this solver (served, usually)
+        own = _evaluate(store, spec, search_grid, [best["design"]], workers,  # by this solver (served, usually)
+                        on_record=_progress(progress, objective, "search", search_grid, ["the search's best"]))[0]
         earlier = earlier_bests(store, spec, search_grid)
         if earlier:  # no evaluation backend (a Ray cluster's actors) for nothing to evaluate
-            _evaluate(store, spec, search_grid, earlier, workers)
+            _evaluate(store, spec, search_grid, earlier, workers, on_record=_progress(
+                progress, objective, "earlier", search_grid, ["an earlier solver's best"] * len(earlier)))
         known, _ = best_stored(store, spec, search_grid)
         chosen = known or {"design": best["design"], "params": best["params"], "record": own}
+        reference = objective.value(chosen["record"])
         kept, skipped = neighbours(spec, np.array(chosen["design"]), step)
-        around = _evaluate(store, spec, search_grid, [n["design"] for n in kept], workers)
+        labels = [step_label(n) for n in kept]
+        around = _evaluate(store, spec, search_grid, [n["design"] for n in kept], workers,
+                           on_record=_progress(progress, objective, "neighbour", search_grid, labels, reference))
         for entry, stepped in zip(kept, around):
             entry.update(objective=objective.value(stepped), status=stepped["status"])
-        reference = objective.value(chosen["record"])
         better = [n for n in kept if n["objective"] is not None and (reference is None or n["objective"] > reference)]
         local = reference is not None and not better and all(n["status"] == STATUS_OK for n in kept)
         # the finer grid only for a local optimum: otherwise verifying again checks the neighbour that improved
         frames = job_dir / FRAMES_DIR if record is not None else None
-        fine = _evaluate(store, spec, grid, [chosen["design"]], workers, frames)[0] if local else None
+        fine = _evaluate(store, spec, grid, [chosen["design"]], workers, frames, on_record=_progress(
+            progress, objective, "finer", grid, ["the design"]))[0] if local else None
         source = found_by(store, chosen["design"], search_grid)
         _, looked_at = best_stored(store, spec, search_grid)  # the designs of the study stored there, neighbours too
     finally:
@@ -176,6 +183,83 @@ def verify_job(job_dir: str | Path, grid: str = "paper", step: float = 0.05, per
     }
     (job_dir / VERIFICATION_FILE).write_text(json.dumps(result, indent=2) + "\n")
     return result
+
+
+def verify_climbing(job_dir: str | Path, grid: str = "paper", climb: int = 10,
+                    on_climb: Callable[[dict, int], None] | None = None, **options) -> dict[str, Any]:
+    """`verify_job` repeated while a neighbour improves on the design, at most `climb` times: a pattern search
+    (Hooke and Jeeves). Before each repetition the pattern move (`pattern_move`: every improving step at once) is
+    evaluated too, and the repetition checks the neighbours of the store's best design, the pattern move's or the
+    best neighbour, so the verification climbs to a local optimum and then evaluates it on `grid`. Stops early
+    where a repetition could find nothing new: once the design is a local optimum, or when it is not one only
+    because a neighbour's evaluation failed. `on_climb(check, taken)` is called before each repetition with the
+    check that calls for it; `options` go to `verify_job` (its `workers` and `progress` to the pattern move's
+    evaluation too). Returns the last check."""
+    climb = check_int("climb", climb, lo=0, hi=1000)
+    for taken in range(climb + 1):
+        check = verify_job(job_dir, grid, **options)
+        if check["verify"] is not None or not check["local"]["improving"] or taken == climb:
+            return check
+        if on_climb is not None:
+            on_climb(check, taken + 1)
+        spec = read_job_spec(job_dir)
+        move = pattern_move(spec, check)
+        if move is not None:
+            store = Store(workspace_of(Path(job_dir))[0])
+            try:
+                _evaluate(store, spec, check["local"]["grid"], [move["design"]], options.get("workers"),
+                          on_record=_progress(options.get("progress"), spec.study.objective, "pattern",
+                                              check["local"]["grid"], [move["label"]], check["local"]["centre"]))
+            finally:
+                store.close()
+    raise AssertionError("unreachable")
+
+
+def pattern_move(spec: JobSpec, check: dict) -> dict | None:
+    """The pattern move of a check that found improving neighbours: from its design, the better improving step of
+    each parameter that has one, all taken at once ({design, label}; as its mirror where it leaves the feasible
+    set, like a neighbour). None when fewer than two parameters improve (the move is the best neighbour, already
+    evaluated) or neither the move nor its mirror is feasible."""
+    best: dict[str, dict] = {}
+    for n in check["local"]["neighbours"]:
+        if n["parameter"] in check["local"]["improving"] and n["objective"] is not None \
+                and n["objective"] > best.get(n["parameter"], {"objective": -np.inf})["objective"]:
+            best[n["parameter"]] = n
+    if len(best) < 2:
+        return None
+    study = spec.study
+    x = np.array(check["design"], dtype=float)
+    for n in best.values():
+        x[study.names.index(n["parameter"])] += n["step"]
+    design = x if bool(study.feasible_set().contains(x)) else study.mirror(x)
+    if design is None:
+        return None
+    steps = ", ".join(step_label({**n, "mirrored": False}) for n in best.values())
+    return {"design": [float(v) for v in design],
+            "label": f"{steps} at once" + ("" if design is x else " (as its mirror)")}
+
+
+def step_label(neighbour: dict) -> str:
+    """A neighbour as the verification names it: "A1 - 0.05", "phi2 + 0.3142 (as its mirror)"."""
+    sign = "+" if neighbour["step"] > 0 else "-"
+    return (f"{neighbour['parameter']} {sign} {abs(neighbour['step']):.4g}"
+            + (" (as its mirror)" if neighbour["mirrored"] else ""))
+
+
+def _progress(progress: Callable[[dict], None] | None, objective, stage: str, grid: str, labels: list[str],
+              reference: float | None = None) -> Callable[[int, dict], None] | None:
+    """The `on_record` of `evaluate_designs` that tells `progress` of each result: {stage ("search": the search's
+    best, "earlier": an earlier solver's, "neighbour", "pattern": a climb's pattern move, "finer": the design on the
+    finer grid), grid, label, objective (None: failed), reference (a neighbour's and a pattern move's: the
+    design's objective), status, cached (served by the store), wall_s}."""
+    if progress is None:
+        return None
+
+    def on_record(i: int, record: dict) -> None:
+        progress({"stage": stage, "grid": grid, "label": labels[i], "objective": objective.value(record),
+                  "reference": reference, "status": record["status"], "cached": bool(record.get("cached")),
+                  "wall_s": record.get("wall_s")})
+    return on_record
 
 
 def _recording(job_dir: Path, fine: dict | None, record: Callable[[Path], Path] | None, previous: dict | None,
@@ -207,9 +291,10 @@ def _grid_summary(grid: str, record: dict, value: float | None, objective, perio
 
 
 def _evaluate(store: Store, spec: JobSpec, fidelity: str, designs: list, workers: int | None,
-              frames: Path | None = None) -> list[dict]:
+              frames: Path | None = None, on_record: Callable[[int, dict], None] | None = None) -> list[dict]:
     """The records of `designs` on `fidelity` through the store; with `frames`, the evaluations that run keep the
-    frames of their last period there, at full resolution (`frames_file` in their records)."""
+    frames of their last period there, at full resolution (`frames_file` in their records); `on_record` as in
+    `evaluate_designs`."""
     study = spec.study
     options = spec.evaluation_options(fidelity)
     env = EnvSpec(fidelity, study.case.to_dict(), study.objective.to_dict(), options,
@@ -218,7 +303,7 @@ def _evaluate(store: Store, spec: JobSpec, fidelity: str, designs: list, workers
     backend = make_backend(spec.backend, env, workers or spec.workers, spec.eval_timeout_s, spec.address)
     aborted = True
     try:
-        records = evaluate_designs(store, backend, study, fidelity, options, designs)
+        records = evaluate_designs(store, backend, study, fidelity, options, designs, on_record)
         aborted = False
     finally:
         backend.close(abort=aborted)

@@ -201,7 +201,8 @@ def test_any_optimize_options(tmp_path, capsys, data):
 
 studies_options = st.sampled_from([
     ("--workspace", st.sampled_from(["", ".", "x" * 5000, "ws"])), ("--workers", small),
-    ("--step", numbers.map(str)), ("--to", st.sampled_from(["", "x" * 5000, "out"])), ("--json", None)])
+    ("--step", numbers.map(str)), ("--climb", small), ("--to", st.sampled_from(["", "x" * 5000, "out"])),
+    ("--json", None)])
 
 
 @settings(FUZZ, max_examples=40)

@@ -439,6 +439,107 @@ def test_verify_then_ship_an_optimum(tmp_path):
     assert not shipped.exists() and GaitFile.read(gait_path).gait == gf.gait
 
 
+def test_studies_verify_climbs_to_a_local_optimum_and_tells_each_evaluation_as_it_is_known(
+        tmp_path, monkeypatch, capsys):
+    """`swimopt studies verify` climbs: while a neighbour improves on the design it verifies again from the best
+    neighbour (the store's best design), at most --climb times, and evaluates the finer grid only at a local
+    optimum; each evaluation is printed as its result is known, a neighbour with its change against the design.
+    Stopped by --climb, it says so, and the same command goes on from there, served by the store."""
+    import re
+
+    from swimopt.optim.store import Store
+    from swimopt.optim.verify import read_verification, step_label, verify_job
+
+    plan = PaperStudy("testA", "efficiency", verify_grid="coarse")
+    workspace = tmp_path / "ws"
+    job_dir = workspace / plan.name
+    searched_testA(job_dir, updates=2)  # two updates: its best is some steps below a local optimum
+    monkeypatch.setattr(studies_cli, "get_study", lambda name: plan)  # this plan verifies on coarse, not paper
+    command = ["studies", "verify", plan.name, "--workspace", str(workspace), "--workers", "1"]
+    climbed = re.compile(r"not a local optimum: (\S+ [+-] \S+) scores (\S+) against (\S+); climbing "
+                         r"\((\d+) of at most (\d+)\)")
+    capsys.readouterr()
+    assert main(command + ["--climb", "1"]) == 0
+    out = capsys.readouterr().out
+    steps = climbed.findall(out)
+    assert [(int(k), int(n)) for *_, k, n in steps] == [(1, 1)] and float(steps[0][1]) > float(steps[0][2])
+    first = read_verification(job_dir)
+    assert first["verify"] is None and first["local"]["improving"]  # one step up, still not a local optimum
+    assert first["local"]["centre"] >= float(steps[0][1]) * (1 - 1e-5)  # the best neighbour or the pattern move
+    assert "coarse    not evaluated: not a local optimum on surrogate after 1 climbing steps; swimopt studies " \
+           "verify testA-efficiency goes on from the best design stored" in out
+    centre = first["local"]["centre"]
+    for n in first["local"]["neighbours"]:
+        assert f"surrogate {step_label(n)}: {n['objective']:.6g} ({n['objective'] / centre - 1:+.2%} against the " \
+               "design)" in out
+
+    assert main(command) == 0  # goes on: climbs until no neighbour improves, then the finer grid
+    out = capsys.readouterr().out
+    steps = climbed.findall(out)
+    final = read_verification(job_dir)
+    assert steps and [int(k) for *_, k, _ in steps] == list(range(1, len(steps) + 1))
+    # from where the first command stopped: its best neighbour, now the store's best design
+    assert float(steps[0][2]) == pytest.approx(max(n["objective"] for n in first["local"]["neighbours"]), rel=1e-5)
+    scores = [float(c) for _, _, c, *_ in steps] + [final["local"]["centre"]]
+    assert all(b > a for a, b in zip(scores, scores[1:]))  # every step an improvement
+    for (_, better, _, *_), after in zip(steps, scores[1:]):  # each step to the best neighbour or the pattern move
+        assert after >= float(better) * (1 - 1e-5)
+    assert final["local"]["local_optimum"] and not final["local"]["improving"]
+    assert all(n["objective"] <= final["local"]["centre"] for n in final["local"]["neighbours"])
+    assert final["verify"]["grid"] == "coarse" and final["verify"]["status"] == "ok"
+    assert re.search(rf"coarse    the design: {final['verify']['objective']:.6g}, \d+ (s|min)\n", out)
+    # what a climb by repeated verifications reaches: served by the store, nothing computed again
+    count = Store(workspace).count_results()
+    assert verify_job(job_dir, grid="coarse", workers=1) == final and Store(workspace).count_results() == count
+    assert main(command) == 0 and not climbed.findall(capsys.readouterr().out)
+    assert main(command + ["--climb", "-1"]) == 2
+    assert "--climb = -1: must be from 0 to 1000" in capsys.readouterr().err
+
+
+def test_the_pattern_move_of_a_climb_takes_each_parameters_better_improving_step_at_once():
+    """Hooke and Jeeves' pattern move: from the design, the better improving step of every parameter that has one,
+    together; as its mirror when it crosses ref3's A2 <= A1; none when fewer than two parameters improve."""
+    from swimopt.optim.verify import pattern_move
+
+    spec = JobSpec(study=load_preset("ref3").with_objective("efficiency"))
+
+    def check(design, scored):
+        neighbours = [{"parameter": p, "step": d, "objective": v, "mirrored": False} for p, d, v in scored]
+        return {"design": design, "local": {"grid": "default", "centre": 1.0, "neighbours": neighbours,
+                                            "improving": sorted({p for p, _, v in scored if v > 1.0})}}
+
+    scored = [("A1", 0.05, 0.9), ("A1", -0.05, 1.1), ("A2", 0.05, 1.3), ("A2", -0.05, 1.2), ("phi2", 0.31, 0.8)]
+    move = pattern_move(spec, check([0.9, 0.8, -2.0], scored))
+    assert move["design"] == pytest.approx([0.85, 0.85, -2.0], abs=1e-12)  # A2's better step, +0.05
+    assert move["label"] == "A1 - 0.05, A2 + 0.05 at once"
+    crossing = pattern_move(spec, check([0.9, 0.88, -2.0], scored))  # A2 = 0.93 > A1 = 0.85: read from the other end
+    assert crossing["design"] == pytest.approx(spec.study.mirror([0.85, 0.93, -2.0]).tolist(), abs=1e-12)
+    assert crossing["label"] == "A1 - 0.05, A2 + 0.05 at once (as its mirror)"
+    assert pattern_move(spec, check([0.9, 0.8, -2.0], [("A1", -0.05, 1.1), ("A2", 0.05, 0.9)])) is None
+
+
+def test_a_finer_grid_evaluation_that_fails_is_reported_as_failed_not_a_traceback(tmp_path, monkeypatch, capsys):
+    """The finer grid's run of a local optimum fails (here: over the job's time limit per evaluation, recorded as a
+    "timeout" like a diverging run's "diverged"): `swimopt studies verify` names the failure and exits 1, and
+    shipping is refused."""
+    from dataclasses import replace as replaced
+
+    plan = PaperStudy("testA", "efficiency", verify_grid="coarse")
+    workspace = tmp_path / "ws"
+    study = load_preset("testA").with_objective("efficiency")
+    study = replaced(study, case=replaced(study.case, cycles=2))
+    run_job(JobSpec(study=study, strategy="target", target_grid="surrogate", target_updates=12, target_patience=30,
+                    eval_timeout_s=1.0), workspace / plan.name)
+    monkeypatch.setattr(studies_cli, "get_study", lambda name: plan)
+    capsys.readouterr()
+    assert main(["studies", "verify", plan.name, "--workspace", str(workspace), "--workers", "1"]) == 1
+    out = capsys.readouterr().out
+    assert "coarse    the design: failed (timeout)" in out
+    assert "coarse    failed (timeout): no result within 1 s" in out and "Traceback" not in out
+    with pytest.raises(ConfigError):
+        ship(plan, workspace, tmp_path / "shipped")
+
+
 VERIFY_THEN_TERMINATE = """
 import sys
 sys.path.insert(0, sys.argv[2])  # the tests' folder

@@ -15,7 +15,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol, Sequence
+from typing import Callable, Protocol, Sequence
 
 import numpy as np
 
@@ -307,11 +307,14 @@ def phase_bests(events: Sequence[dict], task: str) -> list[float | None]:
 
 
 def evaluate_designs(store: Store, backend, study: StudyConfig, fidelity: str, options: dict,
-                     designs: Sequence[Sequence[float]]) -> list[dict]:
+                     designs: Sequence[Sequence[float]],
+                     on_record: Callable[[int, dict], None] | None = None) -> list[dict]:
     """The records of a batch of designs of `study` on `fidelity` (with the fidelity's `options`): from the store
     where it holds them, else from the backend. A fluid result is stored the moment it arrives (it took minutes);
     an inline (surrogate) batch is stored in one transaction. A design outside the study's valid range gives an
-    "invalid" record."""
+    "invalid" record. `on_record(i, record)`, when given, is called with each design's record as it is known: of an
+    inline batch, in order once it is stored; else the stored and invalid ones first, then each computed one as it
+    arrives, once stored."""
     options_key = json.dumps(options, sort_keys=True)
     cycles = study.case.cycles
     records: list[dict | None] = [None] * len(designs)
@@ -333,14 +336,24 @@ def evaluate_designs(store: Store, backend, study: StudyConfig, fidelity: str, o
         elif row is not None:
             misses.append(i)
     batched, fresh = backend.name == "inline", []
+    live = on_record is not None and not batched  # told as they come, not once the batch is stored
+    if live:
+        for i, record in enumerate(records):
+            if record is not None:
+                on_record(i, record)
     for j, record in backend.map([rows[i][-1] for i in misses]):
         i = misses[j]
         fresh.append((*rows[i][:-1], {k: v for k, v in record.items() if k != "frames_file"}))  # a temporary path
         if not batched:
             store.put_results(fresh[-1:])
         records[i] = {**record, "cached": False}
+        if live:
+            on_record(i, records[i])
     if batched:
         store.put_results(fresh)
+        if on_record is not None:
+            for i, record in enumerate(records):
+                on_record(i, record)
     return records  # type: ignore[return-value]
 
 
