@@ -195,13 +195,14 @@ def verify_climbing(job_dir: str | Path, grid: str = "paper", climb: int = 10,
     because a neighbour's evaluation failed. `on_climb(check, taken)` is called before each repetition with the
     check that calls for it; `options` go to `verify_job` (its `workers` and `progress` to the pattern move's
     evaluation too). Returns the last check."""
-    climb = check_int("climb", climb, lo=0, hi=1000)
-    for taken in range(climb + 1):
+    climb, taken = check_int("climb", climb, lo=0, hi=1000), 0
+    while True:
         check = verify_job(job_dir, grid, **options)
         if check["verify"] is not None or not check["local"]["improving"] or taken == climb:
             return check
+        taken += 1
         if on_climb is not None:
-            on_climb(check, taken + 1)
+            on_climb(check, taken)
         spec = read_job_spec(job_dir)
         move = pattern_move(spec, check)
         if move is not None:
@@ -212,7 +213,6 @@ def verify_climbing(job_dir: str | Path, grid: str = "paper", climb: int = 10,
                                               check["local"]["grid"], [move["label"]], check["local"]["centre"]))
             finally:
                 store.close()
-    raise AssertionError("unreachable")
 
 
 def pattern_move(spec: JobSpec, check: dict) -> dict | None:
