@@ -36,10 +36,12 @@ Each failed candidate gets the penalty reward
 i.e. "one batch standard deviation worse than the worst success". This is invariant to the scale and offset of
 the objective whenever `s > 0`, never dominates the batch statistics the way a large fixed penalty would (which
 would make all successes look alike after normalisation), and pushes the policy away from failing regions. In the
-degenerate case `s == 0` only the ordering matters under the default advantage normalisation. If fewer than 2
-candidates succeeded, there is no information to learn from: no gradient step is taken (`"update/skipped"` is
-True with a reason), but the iteration still counts and the spread history gets the (unchanged) spread. The same
-holds if all rewards of the batch are equal (zero advantage everywhere; a step would only replay Adam momentum).
+degenerate case `s == 0` only the ordering matters under the default advantage normalisation: one success among
+failures is still a step towards it, which is how a policy handed to a fluid grid that cannot evaluate most of its
+samples (the lattice Mach limit of a too violent gait) gets back to designs it can. If no candidate succeeded,
+there is no information to learn from: no gradient step is taken (`"update/skipped"` is True with a reason), but
+the iteration still counts and the spread history gets the (unchanged) spread. The same holds if all rewards of
+the batch are equal (zero advantage everywhere; a step would only replay Adam momentum).
 
 **Determinism.** Parameter init, sampling and the spread draws use generators derived from the explicit `seed`
 (the global torch RNG is never touched), all in float64: same seed -> same run bit for bit; `state_dict()` ->
@@ -371,8 +373,8 @@ class PPO:
             "reward/n_failed": int(failed.sum()),
         }
         skip_reason = None
-        if ok.size < 2:
-            skip_reason = f"only {ok.size} successful evaluation(s); need 2"
+        if ok.size == 0:
+            skip_reason = "no successful evaluation"
         elif float(reward.std()) == 0.0:
             skip_reason = "all rewards equal"
 

@@ -214,6 +214,20 @@ def test_failure_rule():
         penalise_failures([1.0, "oops"])
 
 
+@pytest.mark.parametrize("value", [0.5, 0.0, -3.0])
+def test_one_success_among_failures_is_a_step_towards_it(value):
+    """A fluid grid that cannot evaluate most of a handed-over policy's samples (its lattice Mach limit) leaves
+    one success per batch at best: the policy must move towards it (its log-probability rises), not stand still."""
+    opt = PPO(box(), PPOConfig(population=6), seed=0)
+    run(opt, f_quad, 2)
+    x = opt.ask()
+    z = opt._pending["z"][3]
+    before = float(opt.actor.distribution().log_prob(z).sum())
+    stats = opt.tell(x, [None, float("nan"), None, value, None, None])
+    assert stats["update/skipped"] is False and stats["reward/n_failed"] == 5
+    assert float(opt.actor.distribution().log_prob(z).sum()) > before
+
+
 def test_failed_evaluations_do_not_crash_and_follow_the_rule():
     opt = PPO(box(), PPOConfig(population=6), seed=0)
     x = opt.ask()
@@ -226,9 +240,8 @@ def test_failed_evaluations_do_not_crash_and_follow_the_rule():
     assert math.isfinite(stats["losses/policy_loss"])
 
 
-@pytest.mark.parametrize("rewards", [[None] * 6, [None, None, None, None, None, 0.5],
-                                     [0.5] * 6, [float("nan")] * 5 + [1.0]])
-def test_too_few_successes_or_no_signal_skip_the_update_but_count(rewards):
+@pytest.mark.parametrize("rewards", [[None] * 6, [float("nan")] * 6, [0.5] * 6])
+def test_no_success_or_no_signal_skip_the_update_but_count(rewards):
     opt = PPO(box(), PPOConfig(population=6), seed=0)
     run(opt, f_quad, 2)
     before = (opt.mean_design(), opt.actor.actor_logstd.detach().clone(), opt.spread())
