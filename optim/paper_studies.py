@@ -219,7 +219,7 @@ def result_row(stage: str, source: str, fidelity: str, params: dict[str, float],
     fluid gives back, |W-| / W+ (0 when P_tot is never negative; 1 for the surrogate's perfect fluid)."""
     row = {"stage": stage, "source": source, "fidelity": fidelity, "params": dict(params),
            **{k: float(metrics[k]) for k in RESULT_METRICS}}
-    row["returned"] = -row["negative_work"] / row["positive_work"] if row["positive_work"] > 0 else None
+    row["returned"] = abs(row["negative_work"]) / row["positive_work"] if row["positive_work"] > 0 else None
     return row
 
 

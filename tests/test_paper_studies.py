@@ -311,6 +311,16 @@ def test_studies_results_tabulates_each_optimum_and_compares_the_presets(tmp_pat
         compare({**rows["var3"], "fidelity": "coarse"}, rows["ref3"])
 
 
+def test_the_share_given_back_is_nil_when_p_tot_is_never_negative():
+    """|W-| / W+ is 0 (printed 0.000, not -0.000) for a design whose P_tot never goes negative (W- = 0)."""
+    from swimopt.optim.paper_studies import result_row
+
+    metrics = {"speed": 1.09, "work": 17.55, "positive_work": 17.55, "negative_work": 0.0, "efficiency": 0.016,
+               "speed_score": 1.09}
+    returned = result_row("search", "a test", "coarse", {"A1": 0.5}, metrics)["returned"]
+    assert returned == 0.0 and f"{returned:.3f}" == "0.000"
+
+
 def test_a_comparison_takes_each_studys_optimum_on_the_grid():
     """On a grid where a study's table has both its search's best and the better design the verification took from
     the store (another job's), the parametric comparison uses the better one, and the verified design on the
