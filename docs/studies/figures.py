@@ -161,8 +161,10 @@ def joint_power_figure(study, events: list[dict], path: Path, verification: dict
         params = params_text(params)
         ax.set(title=f"{title}\n{params}", xlabel="t / T over the last period",
                ylabel="power (1/2 rho U_ref^2 (2a)^2 per T)")
-        ax.text(0.02, 0.03, f"W_tot = {m['work']:.3g}, W+ = {m['positive_work']:.3g}, W- = {m['negative_work']:.3g}",
-                transform=ax.transAxes, fontsize=8)
+        hinge_work = 0.5 * ((power[1:] + power[:-1]) * np.diff(phase)[:, None]).sum(0)  # each hinge's net work
+        per_hinge = ", ".join(f"{w:.3g}" for w in hinge_work)
+        ax.text(0.02, 0.03, f"W_tot = {m['work']:.3g}, W+ = {m['positive_work']:.3g}, W- = {m['negative_work']:.3g}"
+                f"\nper hinge: {per_hinge}", transform=ax.transAxes, fontsize=8)
         ax.grid(True, color="0.9")
         ax.legend(fontsize=8, frameon=False, loc="upper right")
     fig.suptitle(f"{study.name}: joint power of the best design so far")
