@@ -86,7 +86,8 @@ def convergence_figure(name: str, objective: str, events: list[dict], path: Path
         if (~ok).any():
             low = floor if ok.any() else 0.0
             ax.scatter(n[~ok], np.full((~ok).sum(), low), marker="x", color="0.5", s=14, label="failed")
-        ax.set(title=f"{fidelity}: {len(mine)} evaluations, {len(updates)} updates",
+        ax.set(title=f"{fidelity}: {len(mine)} evaluation{'s' * (len(mine) != 1)}, "
+                     f"{len(updates)} update{'s' * (len(updates) != 1)}",
                xlabel=f"{fidelity} evaluations", ylabel=OBJECTIVE_LABEL.get(objective, objective))
         ax.grid(True, color="0.9")
         ax.legend(fontsize=8, frameon=False, loc="best")
