@@ -39,6 +39,7 @@ from swimopt.optim.paper_studies import STUDIES, search_progress, verified_desig
 from swimopt.optim.store import DB_NAME, Store, solver_fingerprint  # noqa: E402
 from swimopt.optim.study import load_preset  # noqa: E402
 from swimopt.optim.verify import read_verification  # noqa: E402
+from swimopt.solver.metrics import power_integrals  # noqa: E402
 
 OBJECTIVE_LABEL = {"efficiency": "F_eta = E_k / W_tot", "speed": "F_U (W_target = 24)"}
 OBJECTIVE_SYMBOL = {"efficiency": "F_eta", "speed": "F_U"}
@@ -162,7 +163,7 @@ def joint_power_figure(study, events: list[dict], path: Path, verification: dict
         params = params_text(params)
         ax.set(title=f"{title}\n{params}", xlabel="t / T over the last period",
                ylabel="power (1/2 rho U_ref^2 (2a)^2 per T)")
-        hinge_work = 0.5 * ((power[1:] + power[:-1]) * np.diff(phase)[:, None]).sum(0)  # each hinge's net work
+        hinge_work = power_integrals(power.T, phase[1] - phase[0], periodic=False)["net_work"]  # t_0..t_N, uniform
         per_hinge = ", ".join(f"{w:.3g}" for w in hinge_work)
         ax.text(0.02, 0.03, f"W_tot = {m['work']:.3g}, W+ = {m['positive_work']:.3g}, W- = {m['negative_work']:.3g}"
                 f"\nper hinge: {per_hinge}", transform=ax.transAxes, fontsize=8)
